@@ -1,0 +1,66 @@
+"""Where the course keeps its data, and the one scale knob (CONVENTIONS.md, "Notebooks").
+
+Nothing here hard-codes a user's folder: everything resolves from the repository's
+``data/`` folder or from environment variables.
+
+- ``DPCLITE_DATA``: the data folder (default: ``data/`` at the repository root).
+- ``DPCLITE_KITTI``: the root of a full KITTI odometry download (the folder holding
+  ``sequences/`` and ``poses/``); without it the course uses the excerpt or synthetic data.
+- ``DPCLITE_SCALE``: ``small`` (default, runs in CI on 2 cores) or ``full`` (paper scale).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+SCALES = ("small", "full")
+
+
+def repo_root() -> Path:
+    """The repository root (the package is installed editable, so it sits beside ``dpclite/``)."""
+    return Path(__file__).resolve().parent.parent
+
+
+def data_dir() -> Path:
+    """The course's data folder (``$DPCLITE_DATA`` or ``<repo>/data``), created if missing."""
+    env = os.environ.get("DPCLITE_DATA")
+    path = Path(env).expanduser() if env else repo_root() / "data"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def kitti_excerpt_dir() -> Path | None:
+    """The real KITTI excerpt (``data/kitti_excerpt``, linked in by ``.ci/run``), or None."""
+    path = data_dir() / "kitti_excerpt"
+    return path if (path / "sequences").is_dir() else None
+
+
+def kitti_root() -> Path | None:
+    """A full KITTI odometry download named by ``$DPCLITE_KITTI``, or None.
+
+    Raises FileNotFoundError when the variable is set but does not point at a dataset root.
+    """
+    env = os.environ.get("DPCLITE_KITTI")
+    if not env:
+        return None
+    path = Path(env).expanduser()
+    if not (path / "sequences").is_dir():
+        raise FileNotFoundError(
+            f"DPCLITE_KITTI={env!r}: expected a KITTI odometry root containing 'sequences/' "
+            f"(and 'poses/'), but {path / 'sequences'} is not a folder"
+        )
+    return path
+
+
+def scale() -> str:
+    """The budget knob: ``small`` (default) or ``full``, from ``$DPCLITE_SCALE``."""
+    value = os.environ.get("DPCLITE_SCALE", "small").strip().lower()
+    if value not in SCALES:
+        raise ValueError(f"DPCLITE_SCALE must be one of {SCALES}, got {value!r}")
+    return value
+
+
+def is_full_scale() -> bool:
+    """True when the paper-scale budget is selected."""
+    return scale() == "full"
