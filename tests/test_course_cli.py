@@ -1,0 +1,77 @@
+"""The course runner and the command-line dispatcher (issue: course foundation)."""
+
+from __future__ import annotations
+
+import nbformat
+import pytest
+
+from dpclite import paths
+from dpclite.__main__ import SUBCOMMANDS, build_parser
+from dpclite.course import notebook_paths, run_notebook
+
+
+def test_scale_knob_defaults_to_small_and_rejects_typos(monkeypatch):
+    monkeypatch.delenv("DPCLITE_SCALE", raising=False)
+    assert paths.scale() == "small" and not paths.is_full_scale()
+    monkeypatch.setenv("DPCLITE_SCALE", "FULL")
+    assert paths.is_full_scale()
+    monkeypatch.setenv("DPCLITE_SCALE", "huge")
+    with pytest.raises(ValueError, match="DPCLITE_SCALE"):
+        paths.scale()
+
+
+def test_kitti_root_names_a_bad_path(monkeypatch, tmp_path):
+    monkeypatch.setenv("DPCLITE_KITTI", str(tmp_path / "nowhere"))
+    with pytest.raises(FileNotFoundError, match="sequences"):
+        paths.kitti_root()
+    (tmp_path / "sequences").mkdir()
+    monkeypatch.setenv("DPCLITE_KITTI", str(tmp_path))
+    assert paths.kitti_root() == tmp_path
+
+
+def test_data_dir_follows_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "d"))
+    assert paths.data_dir() == tmp_path / "d" and (tmp_path / "d").is_dir()
+
+
+def test_every_subcommand_module_exists_and_has_its_entry_points():
+    import importlib
+
+    for name, (module_name, _) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        assert callable(module.add_arguments) and callable(module.main), name
+    assert {"course", "evaluate", "subsample", "simulate", "distort", "vo"} <= set(SUBCOMMANDS)
+
+
+def test_parser_lists_subcommands():
+    help_text = build_parser().format_help()
+    for name in SUBCOMMANDS:
+        assert name in help_text
+
+
+def test_course_notebooks_are_in_chapter_order_and_stored_without_outputs():
+    found = notebook_paths()
+    names = [p.name for p in found]
+    assert names == sorted(names) and names[0].startswith("01_")
+    for path in found:
+        nb = nbformat.read(path, as_version=4)
+        for cell in nb.cells:
+            if cell.cell_type == "code":
+                assert not cell.outputs and cell.execution_count is None, f"{path.name} has stored outputs"
+
+
+def _tiny_notebook(path, source):
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell(source)]
+    nbformat.write(nb, path)
+
+
+def test_run_notebook_reports_success_and_failure(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    _tiny_notebook(tmp_path / "01_ok.ipynb", "x = 1 + 1\nassert x == 2")
+    _tiny_notebook(tmp_path / "02_bad.ipynb", "assert 1 == 2, 'a claim that fails'")
+    ok, elapsed, _ = run_notebook(tmp_path / "01_ok.ipynb", out, timeout=120)
+    assert ok and elapsed > 0 and (out / "01_ok.ipynb").exists()
+    ok, _, message = run_notebook(tmp_path / "02_bad.ipynb", out, timeout=120)
+    assert not ok and "AssertionError" in message
