@@ -273,6 +273,14 @@ def projection_centre(P: np.ndarray) -> np.ndarray:
     return -np.linalg.solve(P[:, :3], P[:, 3])
 
 
+def T_cam_cam0_from_projection(P: np.ndarray) -> np.ndarray:
+    """4x4 transform mapping camera-0 coordinates into the frame of the rectified camera
+    whose projection is ``P`` (a pure translation by minus its optical centre)."""
+    T = np.eye(4)
+    T[:3, 3] = -projection_centre(P)
+    return T
+
+
 # --------------------------------------------------------------------------- layout
 
 def list_sequences(root: str | os.PathLike) -> list[str]:
@@ -415,9 +423,7 @@ class Sequence:
 
     def T_cam_cam0(self, cam: int) -> np.ndarray:
         """4x4 transform mapping camera-0 coordinates into camera ``cam``'s (rectified: a pure translation)."""
-        T = np.eye(4)
-        T[:3, 3] = -self.camera_centre(cam)
-        return T
+        return T_cam_cam0_from_projection(self._projection(cam))
 
     def baseline(self, pair: str = "gray") -> float:
         """Distance (m) between the optical centres of the pair's two cameras."""

@@ -1,0 +1,137 @@
+"""``python -m dpclite evaluate``: score an estimated trajectory against KITTI ground truth.
+
+Prints m-ATE (eq. 30), c-ATE (eq. 31), segment errors (eq. 32) and relative pose errors
+(:mod:`dpclite.metrics`, chapter 3) as a table, or as JSON with ``--json`` (NaN is
+written as ``null``). Both files are in KITTI format (12 numbers a line, ``T_0i``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dpclite import kitti, metrics
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--gt", required=True, type=Path, help="ground-truth poses (KITTI poses/NN.txt, camera 0)")
+    parser.add_argument("--est", required=True, type=Path, help="estimated poses, KITTI format")
+    parser.add_argument("--calib", type=Path, help="calib.txt of the sequence (needed for --camera other than 0)")
+    parser.add_argument("--camera", type=int, default=0, choices=(0, 1, 2, 3),
+                        help="camera the estimate is of (default 0); the ground truth is moved into it")
+    parser.add_argument("--frames", help="the estimate covers ground-truth frames a..b-1 ('a:b', Python slice; "
+                                         "'a:' to the end); the ground truth is re-based at frame a")
+    parser.add_argument("--gaps", type=int, nargs="+", default=list(metrics.DEFAULT_GAPS),
+                        help="frame gaps of the relative pose errors (default: 1 4)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def parse_frames(text: str) -> tuple[int, int | None]:
+    """``'a:b'`` -> ``(a, b)``; ``'a:'`` -> ``(a, None)``. Raises ValueError on anything else."""
+    parts = text.split(":")
+    try:
+        if len(parts) != 2 or not parts[0].strip():
+            raise ValueError
+        a = int(parts[0])
+        b = int(parts[1]) if parts[1].strip() else None
+    except ValueError:
+        raise ValueError(f"--frames {text!r}: expected 'a:b' (frames a..b-1) or 'a:'") from None
+    if a < 0 or (b is not None and b <= a):
+        raise ValueError(f"--frames {text!r}: need 0 <= a < b")
+    return a, b
+
+
+def T_cam_cam0_from_calib(calib: dict, cam: int, source: str = "calib") -> np.ndarray:
+    """The camera-0-to-camera-``cam`` transform of a rectified rig, ``[I | K^-1 P[:, 3]]``,
+    from a calib dict alone (``Sequence.T_cam_cam0`` from a parsed file)."""
+    key = f"P{cam}"
+    if key not in calib:
+        raise ValueError(f"{source}: no {key} line")
+    return kitti.T_cam_cam0_from_projection(calib[key])
+
+
+def json_ready(value):
+    """Replace NaN/inf by None (JSON null) and numpy scalars by Python ones, recursively."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def _fmt(x, spec=".4f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def format_table(res: dict) -> str:
+    """A readable multi-line summary of :func:`dpclite.metrics.evaluate_trajectory`'s dict."""
+    rng = res.get("frames")
+    where = f" (ground-truth frames {rng[0]}..{rng[1] - 1})" if rng else ""
+    cam = f", camera {res['camera']}" if res.get("camera") else ""
+    lines = [f"frames scored: {res['n_frames']}{where}{cam}",
+             "",
+             "absolute trajectory error (no alignment)",
+             f"  m-ATE (eq. 30)     translation {_fmt(res['m_ate_trans_m'])} m    rotation {_fmt(res['m_ate_rot_deg'])} deg",
+             f"  c-ATE (eq. 31)     translation {_fmt(res['c_ate_trans_m'], '.2f')} m    rotation {_fmt(res['c_ate_rot_deg'], '.2f')} deg"
+             "   (summed to the last frame)",
+             "",
+             f"segment errors (eq. 32, KITTI devkit; {res['n_segments']} segments)"]
+    if res["n_segments"]:
+        lines += [f"  mean of per-length means (paper)  translation {_fmt(res['seg_trans_pct'])} %   "
+                  f"rotation {_fmt(res['seg_rot_millideg_per_m'])} millideg/m ({_fmt(res['seg_rot_deg_per_m'], '.6f')} deg/m)",
+                  f"  pooled over segments (devkit)     translation {_fmt(res['seg_trans_pct_pooled'])} %   "
+                  f"rotation {_fmt(res['seg_rot_millideg_per_m_pooled'])} millideg/m ({_fmt(res['seg_rot_deg_per_m_pooled'], '.6f')} deg/m)",
+                  "  length (m)   segments   translation (%)   rotation (millideg/m)"]
+        for L, v in res["seg_per_length"].items():
+            rot = v["rot_deg_per_m"]
+            rot = 1000 * rot if isinstance(rot, float) and math.isfinite(rot) else None
+            lines.append(f"  {L:>10}   {v['n_segments']:>8}   {_fmt(v['trans_pct']):>15}   {_fmt(rot):>21}")
+    else:
+        lines.append(f"  {res['seg_message']}")
+    lines += ["", "relative pose errors (per frame pair)",
+              "  gap (frames)   pairs   translation (% of GT distance)   rotation (deg)"]
+    for g, v in res["rpe"].items():
+        lines.append(f"  {g:>12}   {v['n_pairs']:>5}   {_fmt(v['trans_pct']):>30}   {_fmt(v['rot_deg']):>14}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Read the files named in ``args`` and return the metrics dict (errors name the file)."""
+    gt = kitti.read_poses(args.gt)
+    est = kitti.read_poses(args.est)
+    frames = parse_frames(args.frames) if args.frames else None
+    T = None
+    if args.camera != 0:
+        if args.calib is None:
+            raise ValueError(f"--camera {args.camera} needs --calib (the offset of camera {args.camera} "
+                             f"comes from its projection matrix P{args.camera})")
+        T = T_cam_cam0_from_calib(kitti.read_calib(args.calib), args.camera, source=str(args.calib))
+    try:
+        res = metrics.evaluate_trajectory(est, gt, frames=frames, T_cam_cam0=T, gaps=tuple(args.gaps))
+    except ValueError as exc:
+        raise ValueError(f"--est {args.est} vs --gt {args.gt}: {exc}") from None
+    res["camera"] = args.camera
+    res["frames"] = None if frames is None else [frames[0], frames[0] + res["n_frames"]]
+    return res
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        res = run(args)
+    except (OSError, ValueError) as exc:
+        print(f"evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(json_ready(res), indent=2, allow_nan=False))
+    else:
+        print(format_table(res))
+    return 0
