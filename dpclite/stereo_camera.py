@@ -1,0 +1,130 @@
+"""The rectified stereo camera: projection, triangulation and the Jacobians of eq. 26-28.
+
+Chapter 05 (``notebooks/05_stereo_vo.ipynb``) derives everything here.
+
+A rectified pair shares intrinsics ``(fx, fy, cu, cv)`` and rotation; the right camera
+sits at ``+b`` along the left camera's x axis (CONVENTIONS.md). A point
+``p = (X, Y, Z)`` in the LEFT camera frame is observed as the 3-vector
+``y = (uL, vL, uR)``::
+
+    uL = fx X / Z + cu,   vL = fy Y / Z + cv,   uR = fx (X - b) / Z + cu
+
+(the right row vR equals vL after rectification, so it carries no information).
+Its inverse (triangulation from the disparity ``d = uL - uR``) is ``Z = fx b / d``. A
+disparity error ``delta d`` moves the depth by ``Z^2 / (fx b) * delta d``: depth
+uncertainty grows as ``Z^2``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dpclite.lie import so3_wedge
+
+
+@dataclass(frozen=True)
+class StereoCamera:
+    """Rectified stereo model ``g(p) = (uL, vL, uR)`` (the paper's projection function)."""
+
+    fx: float
+    fy: float
+    cu: float
+    cv: float
+    b: float  # baseline in metres, > 0 (right camera at +b along x)
+
+    def __post_init__(self):
+        if not (self.fx > 0 and self.fy > 0 and self.b > 0):
+            raise ValueError(f"StereoCamera needs fx, fy, b > 0, got fx={self.fx}, fy={self.fy}, b={self.b}")
+
+    @classmethod
+    def from_sequence(cls, seq, camera: str = "gray") -> "StereoCamera":
+        """The model of a ``dpclite.kitti.Sequence`` pair ("gray": cams 0/1, "colour": 2/3).
+
+        The baseline is the x offset between the TRUE camera centres (``-K^-1 P[:,3]``),
+        not the ``(P_l[0,3] - P_r[0,3]) / fx`` shortcut, which differs by 0.2-0.5 % on the
+        colour pair of real KITTI.
+        """
+        left, right = camera_indices(camera)
+        K = np.asarray(seq.K(left), dtype=np.float64)
+        b = float(seq.camera_centre(right)[0] - seq.camera_centre(left)[0])
+        return cls(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), b)
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cu], [0.0, self.fy, self.cv], [0.0, 0.0, 1.0]])
+
+    def project(self, p: np.ndarray) -> np.ndarray:
+        """``[..., 3]`` points in the left frame -> ``[..., 3]`` measurements ``(uL, vL, uR)``."""
+        p = np.asarray(p, dtype=np.float64)
+        inv_z = 1.0 / p[..., 2]
+        uL = self.fx * p[..., 0] * inv_z + self.cu
+        vL = self.fy * p[..., 1] * inv_z + self.cv
+        uR = uL - self.fx * self.b * inv_z
+        return np.stack([uL, vL, uR], axis=-1)
+
+    def triangulate(self, y: np.ndarray) -> np.ndarray:
+        """``[..., 3]`` measurements ``(uL, vL, uR)`` -> points (the inverse ``g^-1`` of eq. 26).
+
+        Raises ValueError where the disparity ``uL - uR`` is not positive.
+        """
+        y = np.asarray(y, dtype=np.float64)
+        d = y[..., 0] - y[..., 2]
+        if np.any(d <= 0):
+            raise ValueError(f"triangulate: {int(np.sum(d <= 0))} measurement(s) with disparity <= 0")
+        z = self.fx * self.b / d
+        x = (y[..., 0] - self.cu) * z / self.fx
+        yy = (y[..., 1] - self.cv) * z / self.fy
+        return np.stack([x, yy, z], axis=-1)
+
+    def projection_jacobian(self, p: np.ndarray) -> np.ndarray:
+        """``d g / d p``: ``[..., 3]`` points -> ``[..., 3, 3]`` (rows uL, vL, uR)."""
+        p = np.asarray(p, dtype=np.float64)
+        x, y, z = p[..., 0], p[..., 1], p[..., 2]
+        iz = 1.0 / z
+        iz2 = iz * iz
+        J = np.zeros(p.shape[:-1] + (3, 3))
+        J[..., 0, 0] = self.fx * iz
+        J[..., 0, 2] = -self.fx * x * iz2
+        J[..., 1, 1] = self.fy * iz
+        J[..., 1, 2] = -self.fy * y * iz2
+        J[..., 2, 0] = self.fx * iz
+        J[..., 2, 2] = -self.fx * (x - self.b) * iz2
+        return J
+
+    def depth_std(self, z: np.ndarray, disparity_std: float = 1.0) -> np.ndarray:
+        """First-order depth standard deviation ``Z^2 / (fx b) * sigma_d``."""
+        return np.asarray(z, dtype=np.float64) ** 2 / (self.fx * self.b) * disparity_std
+
+
+def camera_indices(camera: str) -> tuple[int, int]:
+    """KITTI camera numbers of a pair: "gray" -> (0, 1), "colour"/"color" -> (2, 3)."""
+    if camera == "gray":
+        return 0, 1
+    if camera in ("colour", "color"):
+        return 2, 3
+    raise ValueError(f"camera must be 'gray' or 'colour', got {camera!r}")
+
+
+def transform_points(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``T p`` for ``T [..., 4, 4]`` and points ``p [..., N, 3]`` (broadcast over leading dims)."""
+    T = np.asarray(T, dtype=np.float64)
+    return p @ np.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
+
+
+def point_jacobian_left(q: np.ndarray) -> np.ndarray:
+    """``d (exp(delta^) T p) / d delta`` at ``delta = 0`` for ``q = T p``: ``[I, -q^]``, ``[..., 3, 6]``.
+
+    The left perturbation of chapter 1 (eq. 8), tangent order ``[rho; phi]``.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    J = np.zeros(q.shape[:-1] + (3, 6))
+    J[..., :, :3] = np.eye(3)
+    J[..., :, 3:] = -so3_wedge(q)
+    return J
+
+
+def reprojection_jacobian(cam: StereoCamera, q: np.ndarray) -> np.ndarray:
+    """``d g(exp(delta^) T p) / d delta`` for ``q = T p``: ``[..., 3, 6]`` (eq. 28's Jacobian)."""
+    return cam.projection_jacobian(q) @ point_jacobian_left(q)

@@ -1,0 +1,442 @@
+"""Sparse stereo visual odometry (S-VO), the estimator DPC-Net corrects (paper, "Sparse Visual Odometry").
+
+Chapter 05 (``notebooks/05_stereo_vo.ipynb``) explains it. Frame to frame, in the spirit
+of libviso2:
+
+1. stereo keypoints tracked between two stereo pairs with the circular check
+   (``dpclite.stereo_features``);
+2. each match gives a point ``p = g^-1(y_t)`` triangulated at t and a measurement
+   ``y_t+1`` at t+1; the image error of eqs. 26-27 is ``e = y_t+1 - g(T p)``,
+   ``e ~ N(0, Sigma_y)``, with ``g`` the rectified stereo projection
+   (``dpclite.stereo_camera``);
+3. 3-point RANSAC: each hypothesis is a few Gauss-Newton steps on 3 random matches,
+   all hypotheses solved and scored at once (vectorised);
+4. Gauss-Newton on all inliers (eq. 28) with the analytic Jacobian of ``g`` under a LEFT
+   perturbation ``T <- exp(delta^) T`` (chapter 1, eq. 8), weighted by ``Sigma_y^-1``.
+
+Failure is a normal outcome: a blank/black/saturated frame, too few matches or too few
+inliers flag the frame, which is bridged at constant velocity; the run goes on.
+
+CLI: ``python -m dpclite vo --data ROOT --sequence NN [--camera gray|colour]
+[--frames a:b] --out EST.txt [--stats STATS.json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dpclite.lie import se3_exp, se3_inv, so3_wedge
+from dpclite.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
+from dpclite.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
+
+CACHE_VERSION = 1  # part of the cache key: bump it when the estimator's output changes
+
+
+@dataclass(frozen=True)
+class VOParams:
+    """Back-end knobs (RANSAC and Gauss-Newton) plus the front end's ``FeatureParams``."""
+
+    features: FeatureParams = field(default_factory=FeatureParams)
+    sigma_px: float = 1.0  # Sigma_y = sigma_px^2 I (eq. 27)
+    ransac_hypotheses: int = 100
+    ransac_gn_steps: int = 4
+    inlier_px: float = 2.0  # inlier if |e| (2-norm over uL, vL, uR) is below this, px (libviso2's rule)
+    gn_steps: int = 10
+    gn_rounds: int = 2  # GN on inliers, re-select inliers, GN again
+    min_matches: int = 12
+    min_inliers: int = 10
+    max_bridge: int = 3  # frames a reference is kept across degenerate images
+    # down-weight matches far from the image centre: sigma^2 grows as |uL - cu| / cu + 0.05
+    # (libviso2 grows sigma itself by that factor; this milder form measured better on the synthetic
+    # world, segment error 0.27 vs 0.53 %, and about the same on the real excerpt)
+    centre_weighting: bool = True
+    # also use the reverse errors y_t - g(T^-1 g^-1(y_t+1)) in the final Gauss-Newton: measured
+    # better on the synthetic world (segment error 0.27 -> 0.17 %), slightly worse on the real 06
+    symmetric: bool = False
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- solvers
+def _gn_step(cam: StereoCamera, T: np.ndarray, p: np.ndarray, y: np.ndarray, w: np.ndarray | None = None,
+             damping: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """One Gauss-Newton step of eq. 28 for a batch: ``T [..., 4, 4]``, ``p, y [..., N, 3]``.
+
+    Returns ``(T_new, cost_before)`` with ``T_new = exp(delta^) T``; ``w [..., N]`` are
+    per-match weights (``Sigma_y^-1 = w I``).
+    """
+    q = transform_points(T, p)
+    e = y - cam.project(q)  # [..., N, 3]
+    G = reprojection_jacobian(cam, q)  # [..., N, 3, 6], de/ddelta = -G
+    if w is None:
+        w = np.ones(e.shape[:-1])
+    Gw = G * w[..., None, None]
+    A = np.einsum("...nki,...nkj->...ij", Gw, G) + damping * np.eye(6)
+    g = np.einsum("...nki,...nk->...i", Gw, e)
+    delta = np.linalg.solve(A, g[..., None])[..., 0]
+    cost = np.einsum("...nk,...nk,...n->...", e, e, w)
+    return se3_exp(delta) @ T, cost
+
+
+def _gn_step_symmetric(cam, T, p0, y0, p1, y1, w):
+    """One Gauss-Newton step on the errors of both directions, ``y1 - g(T p0)`` and ``y0 - g(T^-1 p1)``.
+
+    Under ``T <- exp(delta^) T`` the reverse point moves as ``T^-1 exp(-delta^) p1``, so its
+    Jacobian is ``dg/dq R^T [I, -p1^]`` with the sign of the error flipped.
+    """
+    q = transform_points(T, p0)
+    e = y1 - cam.project(q)
+    G = reprojection_jacobian(cam, q)
+    Ti = se3_inv(T)
+    qi = transform_points(Ti, p1)
+    ei = y0 - cam.project(qi)
+    Jp = np.zeros(p1.shape[:-1] + (3, 6))
+    Jp[..., :, :3] = np.eye(3)
+    Jp[..., :, 3:] = -so3_wedge(p1)
+    H = cam.projection_jacobian(qi) @ (Ti[:3, :3] @ Jp)  # d ei / d delta
+    Gw, Hw = G * w[:, None, None], H * w[:, None, None]
+    A = np.einsum("nki,nkj->ij", Gw, G) + np.einsum("nki,nkj->ij", Hw, H)
+    g = np.einsum("nki,nk->i", Gw, e) - np.einsum("nki,nk->i", Hw, ei)
+    delta = np.linalg.solve(A + 1e-9 * np.eye(6), g)
+    return se3_exp(delta) @ T
+
+
+def stereo_residuals(cam: StereoCamera, T: np.ndarray, p: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Image errors ``e = y - g(T p)`` of eq. 26, broadcast over leading dims of ``T``."""
+    q = transform_points(T, p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = y - cam.project(q)
+    e[~np.isfinite(e)] = 1e6
+    e[q[..., 2] <= 0] = 1e6  # behind the camera: never an inlier
+    return e
+
+
+def gauss_newton(cam: StereoCamera, p: np.ndarray, y: np.ndarray, T0: np.ndarray | None = None,
+                 steps: int = 10, sigma_px: float | np.ndarray = 1.0, tol: float = 1e-8,
+                 symmetric: bool = False) -> tuple[np.ndarray, float]:
+    """Maximum-likelihood ``T`` of eq. 28 on matches ``p [N, 3]`` (points at t) -> ``y [N, 3]``.
+
+    ``sigma_px`` is the image noise (``Sigma_y = sigma^2 I``), one value or one per match.
+    ``symmetric`` adds the reverse errors ``y_t - g(T^-1 g^-1(y_t+1))`` (``VOParams.symmetric``).
+    Returns ``(T, cost)`` with ``cost = sum e^T Sigma_y^-1 e`` at the returned ``T``.
+    """
+    T = np.eye(4) if T0 is None else np.array(T0, dtype=np.float64)
+    w = np.broadcast_to(1.0 / np.asarray(sigma_px, dtype=np.float64) ** 2, (len(p),))
+    for _ in range(steps):
+        if symmetric:
+            T_new = _gn_step_symmetric(cam, T, p, cam.project(p), cam.triangulate(y), y, w)
+        else:
+            T_new, _ = _gn_step(cam, T, p, y, w)
+        step = np.abs(T_new - T).max()
+        T = T_new
+        if step < tol:
+            break
+    e = stereo_residuals(cam, T, p, y)
+    return T, float(np.sum(e * e * w[:, None]))
+
+
+def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator, T0: np.ndarray | None = None,
+           hypotheses: int = 100, gn_steps: int = 4, inlier_px: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """3-point RANSAC on stereo reprojection error; returns ``(T_best, inlier_mask)``.
+
+    Every hypothesis is ``gn_steps`` Gauss-Newton steps on 3 random matches from ``T0``
+    (identity by default); all hypotheses are solved and scored at once.
+    """
+    n = len(p)
+    if n < 3:
+        raise ValueError(f"ransac needs at least 3 matches, got {n}")
+    # 3 distinct indices per hypothesis
+    idx = np.argsort(rng.random((hypotheses, n)), axis=1)[:, :3] if n < 64 else _distinct_triplets(rng, n, hypotheses)
+    T = np.broadcast_to(np.eye(4) if T0 is None else T0, (hypotheses, 4, 4)).copy()
+    ps, ys = p[idx], y[idx]
+    with np.errstate(all="ignore"):
+        for _ in range(gn_steps):
+            T, _ = _gn_step(cam, T, ps, ys, damping=1e-6)
+    good = np.all(np.isfinite(T.reshape(hypotheses, -1)), axis=1)
+    T[~good] = np.eye(4)
+    e = stereo_residuals(cam, T, p[None], y[None])  # [H, N, 3]
+    inl = np.einsum("...k,...k->...", e, e) < inlier_px**2
+    best = int(np.argmax(inl.sum(axis=1)))
+    return T[best], inl[best]
+
+
+def _distinct_triplets(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
+    a = rng.integers(0, n, size=(m, 3))
+    while True:
+        bad = (a[:, 0] == a[:, 1]) | (a[:, 0] == a[:, 2]) | (a[:, 1] == a[:, 2])
+        if not bad.any():
+            return a
+        a[bad] = rng.integers(0, n, size=(int(bad.sum()), 3))
+
+
+def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator,
+                    params: VOParams = VOParams(), T0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """RANSAC then Gauss-Newton on the inliers: ``(T_t+1,t, inlier_mask, cost)`` (eqs. 26-28)."""
+    T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px)
+    cost = np.inf
+    sigma = np.full(len(p), params.sigma_px)
+    if params.centre_weighting:  # sigma^2 grows with the distance from the principal point (VOParams)
+        sigma = sigma * np.sqrt(np.abs(y[:, 0] - cam.cu) / cam.cu + 0.05)
+    for _ in range(params.gn_rounds):
+        if inl.sum() < 3:
+            break
+        T, cost = gauss_newton(cam, p[inl], y[inl], T, params.gn_steps, sigma[inl], symmetric=params.symmetric)
+        e = stereo_residuals(cam, T, p, y)
+        inl = np.einsum("nk,nk->n", e, e) < params.inlier_px**2
+    return T, inl, cost
+
+
+# --------------------------------------------------------------------------- estimator
+@dataclass
+class _Reference:
+    left: np.ndarray
+    right: np.ndarray
+    feats: StereoFeatures
+    k: int  # frame count since this reference, for constant-velocity prediction
+
+
+class StereoVO:
+    """Frame-to-frame stereo VO: feed stereo pairs with ``step(left, right)``.
+
+    Each call returns a stats dict: ``relative`` (``T_{i-1,i}``, the pose of frame i in
+    frame i-1, the convention of ``Sequence.relative_pose``), ``inliers``, ``matches``,
+    ``cost`` (final eq. 28 cost over the inliers), ``status`` ("first", "ok", or
+    "bridged: <reason>") and ``ms`` (processing time, images already decoded).
+    """
+
+    def __init__(self, cam: StereoCamera, params: VOParams = VOParams()):
+        self.cam = cam
+        self.params = params
+        self.rng = np.random.default_rng(params.seed)
+        self.ref: _Reference | None = None
+        self.velocity = np.eye(4)  # last good T_{i,i-1} (points of i-1 into i)
+        self.n_frames = 0
+
+    def step(self, left: np.ndarray, right: np.ndarray) -> dict:
+        t0 = time.perf_counter()
+        fp = self.params.features
+        out = dict(relative=np.eye(4), inliers=0, matches=0, cost=float("nan"), status="ok")
+        first = self.n_frames == 0
+        self.n_frames += 1
+        bad = image_is_degenerate(left) or image_is_degenerate(right)
+        if first:
+            out["status"] = "first"
+            if bad:
+                out["status"] = f"first (bridged: {bad})"
+            else:
+                self.ref = _Reference(left, right, new_features(left, right, fp), 1)
+            return self._finish(out, t0)
+        if bad or self.ref is None:
+            out["status"] = f"bridged: {bad or 'no reference frame'}"
+            out["relative"] = se3_inv(self.velocity)
+            if self.ref is not None:
+                self.ref.k += 1
+                if self.ref.k > self.params.max_bridge:
+                    self.ref = None
+            if not bad:  # a usable image without a reference: start again from it
+                self.ref = _Reference(left, right, new_features(left, right, fp), 1)
+            return self._finish(out, t0)
+        ref = self.ref
+        T_pred = np.linalg.matrix_power(self.velocity, ref.k)  # T_{cur,ref}, constant velocity
+        p_ref = self.cam.triangulate(ref.feats.measurements())
+        guess = self.cam.project(transform_points(T_pred, p_ref))[:, :2]
+        ok_guess = np.all(np.isfinite(guess), axis=1) & (transform_points(T_pred, p_ref)[:, 2] > 0.1)
+        guess = np.where(ok_guess[:, None], guess, ref.feats.left)
+        idx, cur = track(ref.feats, ref.left, ref.right, left, right, fp, guess)
+        out["matches"] = int(len(idx))
+        T_cur_ref = None
+        if len(idx) >= self.params.min_matches:
+            T, inl, cost = estimate_motion(self.cam, p_ref[idx], cur.measurements(), self.rng, self.params, T_pred)
+            out["inliers"], out["cost"] = int(inl.sum()), float(cost)
+            if inl.sum() >= self.params.min_inliers and np.all(np.isfinite(T)):
+                T_cur_ref = T
+                cur = StereoFeatures(cur.left[inl], cur.right[inl], cur.age[inl])
+            else:
+                out["status"] = "bridged: too few inliers"
+        else:
+            out["status"] = "bridged: too few matches"
+        if T_cur_ref is None:
+            out["relative"] = se3_inv(self.velocity)
+            self.ref = _Reference(left, right, new_features(left, right, fp), 1)
+            return self._finish(out, t0)
+        # T_{i-1,i}: the k-1 bridged frames since the reference were placed at constant
+        # velocity, T_{ref,i-1} = velocity^-(k-1), so T_{i-1,i} = velocity^(k-1) T_{ref,i}
+        # (k = 1 in the normal case)
+        out["relative"] = np.linalg.matrix_power(self.velocity, ref.k - 1) @ se3_inv(T_cur_ref)
+        if ref.k == 1:
+            self.velocity = T_cur_ref
+        self.ref = _Reference(left, right, new_features(left, right, fp, existing=cur), 1)
+        return self._finish(out, t0)
+
+    @staticmethod
+    def _finish(out: dict, t0: float) -> dict:
+        out["ms"] = (time.perf_counter() - t0) * 1e3
+        return out
+
+
+# --------------------------------------------------------------------------- runs
+@dataclass
+class VOResult:
+    """Output of ``run_vo``: ``poses [N, 4, 4]`` (T_0i of the left camera, first identity)."""
+
+    poses: np.ndarray
+    stats: list[dict]
+    frames: tuple[int, int]
+    camera: str
+    from_cache: bool = False
+
+    @property
+    def n_flagged(self) -> int:
+        """Frames whose motion was bridged (not estimated)."""
+        return sum("bridged" in s["status"] for s in self.stats)
+
+    @property
+    def relative(self) -> np.ndarray:
+        """``[N, 4, 4]`` per-frame ``T_{i-1,i}`` (identity for the first frame)."""
+        return np.stack([s["relative"] for s in self.stats])
+
+    def summary(self) -> dict:
+        ms = np.array([s["ms"] for s in self.stats[1:]]) if len(self.stats) > 1 else np.zeros(1)
+        inl = np.array([s["inliers"] for s in self.stats[1:]]) if len(self.stats) > 1 else np.zeros(1)
+        return dict(frames=list(self.frames), camera=self.camera, n_frames=len(self.stats), n_flagged=self.n_flagged,
+                    median_ms=float(np.median(ms)), mean_ms=float(np.mean(ms)), median_inliers=float(np.median(inl)))
+
+    def to_json(self) -> dict:
+        per_frame = []
+        for i, s in enumerate(self.stats):
+            per_frame.append(dict(frame=self.frames[0] + i, status=s["status"], inliers=s["inliers"],
+                                  matches=s["matches"], cost=None if not np.isfinite(s["cost"]) else s["cost"],
+                                  ms=s["ms"], relative=np.asarray(s["relative"])[:3].ravel().tolist()))
+        return dict(summary=self.summary(), frames=per_frame)
+
+
+def parse_frames(text: str | None) -> tuple[int, int | None] | None:
+    """``"a:b"`` -> ``(a, b)`` (b exclusive, either may be empty); None stays None."""
+    if text is None:
+        return None
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise ValueError(f"--frames must look like a:b (b exclusive), got {text!r}")
+    a = int(parts[0]) if parts[0] else 0
+    b = int(parts[1]) if parts[1] else None
+    return a, b
+
+
+def _cache_path(seq, frames: tuple[int, int], camera: str, params: VOParams) -> Path:
+    from dpclite.paths import data_dir
+
+    key = json.dumps(dict(root=str(Path(seq.root).resolve()), seq=seq.seq_id, camera=camera, frames=list(frames),
+                          params=params.to_dict(), version=CACHE_VERSION), sort_keys=True)
+    h = hashlib.sha1(key.encode()).hexdigest()[:16]
+    return data_dir() / "cache" / "vo" / f"{seq.seq_id}_{camera}_{frames[0]}-{frames[1]}_{h}.npz"
+
+
+def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gray", params: VOParams = VOParams(),
+           cache: bool = False, progress: bool = False) -> VOResult:
+    """Run ``StereoVO`` over ``frames = (a, b)`` (b exclusive) of a ``dpclite.kitti.Sequence``.
+
+    With ``cache=True`` the result is stored under ``data/cache/vo/`` keyed by the dataset
+    path, sequence, camera, frames and parameters, and read back on the next call.
+    """
+    if not hasattr(seq, "stereo_pair"):
+        raise TypeError(f"run_vo needs a dpclite.kitti.Sequence, got {type(seq).__name__}")
+    from dpclite.stereo_camera import camera_indices
+
+    n = seq.frames_available(camera_indices(camera)[0])
+    a, b = (0, None) if frames is None else frames
+    b = n if b is None else int(b)
+    if not 0 <= a < b <= n:
+        raise ValueError(f"frames {a}:{b} are not a non-empty range of the {n} {camera} frames of {seq.path}")
+    path = _cache_path(seq, (a, b), camera, params) if cache else None
+    if path is not None and path.exists():
+        z = np.load(path, allow_pickle=False)
+        stats = json.loads(str(z["stats"]))
+        for s in stats:
+            s["relative"] = np.asarray(s["relative"])
+            s["cost"] = float("nan") if s["cost"] is None else s["cost"]
+        return VOResult(z["poses"], stats, (a, b), camera, from_cache=True)
+    cam = StereoCamera.from_sequence(seq, camera)
+    vo = StereoVO(cam, params)
+    poses, stats = [np.eye(4)], []
+    for i in range(a, b):
+        left, right = seq.stereo_pair(i, camera, gray=True)
+        s = vo.step(left, right)
+        if i > a:
+            poses.append(poses[-1] @ s["relative"])
+        stats.append(s)
+        if progress and ((i - a) % 10 == 0 or i == b - 1):
+            print(f"vo {seq.seq_id} {camera}: frame {i + 1 - a}/{b - a}, inliers {s['inliers']}, {s['status']}",
+                  file=sys.stderr, flush=True)
+    res = VOResult(np.stack(poses), stats, (a, b), camera)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        js = [dict(s, relative=np.asarray(s["relative"]).tolist(), cost=None if not np.isfinite(s["cost"]) else s["cost"])
+              for s in stats]
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, poses=res.poses, stats=json.dumps(js))
+        tmp.replace(path)
+    return res
+
+
+# --------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, help="KITTI odometry root (holds sequences/ and poses/)")
+    parser.add_argument("--sequence", required=True, help="sequence id, e.g. 06")
+    parser.add_argument("--camera", default="gray", choices=["gray", "colour"], help="stereo pair: gray 0/1 or colour 2/3")
+    parser.add_argument("--frames", default=None, help="a:b, b exclusive (default: all frames present)")
+    parser.add_argument("--out", required=True, help="estimated poses of the left camera, KITTI format")
+    parser.add_argument("--stats", default=None, help="per-frame statistics as JSON")
+    parser.add_argument("--no-cache", action="store_true", help="do not read or write data/cache/vo/")
+
+
+def main(args: argparse.Namespace) -> int:
+    from dpclite.kitti import Sequence, write_poses
+
+    try:
+        seq = Sequence(args.data, args.sequence)
+        res = run_vo(seq, parse_frames(args.frames), args.camera, cache=not args.no_cache, progress=True)
+    except (ValueError, FileNotFoundError) as err:
+        print(f"vo: {err}", file=sys.stderr)
+        return 2
+    if res.from_cache:
+        print(f"vo: read from the cache under data/cache/vo/ (pass --no-cache to recompute)", file=sys.stderr)
+    write_poses(args.out, res.poses)
+    summary = res.summary()
+    if args.stats:
+        Path(args.stats).write_text(json.dumps(res.to_json(), indent=1))
+    print(f"wrote {len(res.poses)} poses to {args.out}; flagged {summary['n_flagged']} frame(s); "
+          f"median {summary['median_ms']:.1f} ms/frame", file=sys.stderr)
+    return 0
+
+
+def evaluate_vo(result: VOResult, seq) -> dict:
+    """The issue's accuracy numbers of a run against the sequence's ground truth (``dpclite.metrics``).
+
+    ``trans_pct``/``rot_deg``: mean per-pair (consecutive frames) translation error in %
+    of the true step and rotation error in degrees; ``drift_pct``: end-point position
+    error in % of the distance travelled (``distance_m``). Colour runs are compared with
+    the ground truth moved into camera 2.
+    """
+    from dpclite.metrics import absolute_errors, conjugate_into_camera, relative_pose_errors, select_frames
+    from dpclite.metrics import trajectory_distances
+
+    if seq.poses is None:
+        raise ValueError(f"evaluate_vo: sequence {seq.seq_id} at {seq.root} has no ground-truth poses")
+    gt = select_frames(seq.poses, *result.frames)
+    if result.camera in ("colour", "color"):
+        gt = conjugate_into_camera(gt, seq.T_cam_cam0(2))
+    rpe = relative_pose_errors(result.poses, gt, gaps=(1,))[1]
+    end_m = float(absolute_errors(result.poses, gt)[0][-1])
+    dist = float(trajectory_distances(gt)[-1])
+    return dict(trans_pct=rpe["trans_pct"], rot_deg=rpe["rot_deg"], drift_pct=100.0 * end_m / dist,
+                distance_m=dist, end_error_m=end_m, n_flagged=result.n_flagged)

@@ -1,0 +1,101 @@
+"""Rectified stereo model: projection, triangulation and the Jacobians of eq. 28."""
+
+import numpy as np
+import pytest
+
+from dpclite.lie import se3_exp
+from dpclite.stereo_camera import (StereoCamera, point_jacobian_left, reprojection_jacobian, transform_points)
+
+CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
+
+
+def random_points(rng, n):
+    return np.column_stack([rng.uniform(-10, 10, n), rng.uniform(-2, 2, n), rng.uniform(3, 60, n)])
+
+
+def test_triangulation_round_trip(rng):
+    p = random_points(rng, 200)
+    y = CAM.project(p)
+    assert np.allclose(CAM.triangulate(y), p, rtol=1e-12, atol=1e-10)
+    assert np.allclose(CAM.project(CAM.triangulate(y)), y, atol=1e-9)
+
+
+def test_projection_is_rectified():
+    y = CAM.project(np.array([1.0, 0.5, 10.0]))
+    assert y[0] - y[2] == pytest.approx(CAM.fx * CAM.b / 10.0)  # disparity f b / Z
+
+
+def test_triangulate_rejects_non_positive_disparity():
+    with pytest.raises(ValueError, match="disparity"):
+        CAM.triangulate(np.array([[100.0, 50.0, 100.5]]))
+
+
+def test_depth_std_matches_perturbed_disparity(rng):
+    z = np.array([5.0, 20.0, 50.0])
+    d = CAM.fx * CAM.b / z
+    dz = CAM.fx * CAM.b / (d - 1e-3) - z  # depth change for a 1e-3 px disparity error
+    assert np.allclose(dz / 1e-3, CAM.depth_std(z), rtol=1e-3)
+
+
+def test_projection_jacobian_matches_finite_differences(rng):
+    p = random_points(rng, 20)
+    J = CAM.projection_jacobian(p)
+    h = 1e-6
+    for k in range(3):
+        dp = np.zeros(3)
+        dp[k] = h
+        fd = (CAM.project(p + dp) - CAM.project(p - dp)) / (2 * h)
+        assert np.allclose(J[:, :, k], fd, rtol=1e-6, atol=1e-6)
+
+
+def test_reprojection_jacobian_left_perturbation_matches_finite_differences(rng):
+    p = random_points(rng, 20)
+    T = se3_exp(np.array([0.1, -0.05, 1.2, 0.02, -0.03, 0.01]))
+    G = reprojection_jacobian(CAM, transform_points(T, p))
+    h = 1e-6
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        plus = CAM.project(transform_points(se3_exp(d) @ T, p))
+        minus = CAM.project(transform_points(se3_exp(-d) @ T, p))
+        assert np.allclose(G[:, :, k], (plus - minus) / (2 * h), rtol=1e-5, atol=1e-5), f"column {k}"
+
+
+def test_point_jacobian_is_I_minus_skew():
+    q = np.array([1.0, 2.0, 3.0])
+    J = point_jacobian_left(q)
+    assert np.allclose(J[:, :3], np.eye(3))
+    assert np.allclose(J[:, 3:] @ np.array([0.0, 0.0, 1.0]), np.cross([0.0, 0.0, 1.0], q))
+
+
+def test_bad_camera_is_rejected():
+    with pytest.raises(ValueError, match="b > 0"):
+        StereoCamera(700.0, 700.0, 600.0, 180.0, -0.5)
+
+
+class _FakeSequence:
+    """The two methods ``StereoCamera.from_sequence`` reads, with a colour pair whose cameras
+    have z offsets (as on real KITTI), so the P-matrix shortcut and the true centres differ."""
+
+    def __init__(self):
+        K = np.array([[700.0, 0, 600.0], [0, 700.0, 180.0], [0, 0, 1.0]])
+        self.P = {0: np.hstack([K, np.zeros((3, 1))]), 1: np.hstack([K, K @ [[-0.54], [0], [0]]]),
+                  2: np.hstack([K, K @ [[0.06], [0.0], [0.006]]]), 3: np.hstack([K, K @ [[-0.475], [0.0], [0.003]]])}
+
+    def K(self, cam):
+        return self.P[cam][:, :3]
+
+    def camera_centre(self, cam):
+        return -np.linalg.solve(self.K(cam), self.P[cam][:, 3])
+
+
+def test_colour_baseline_uses_true_camera_centres():
+    seq = _FakeSequence()
+    gray = StereoCamera.from_sequence(seq, "gray")
+    colour = StereoCamera.from_sequence(seq, "colour")
+    assert gray.b == pytest.approx(0.54)
+    assert colour.b == pytest.approx(0.06 + 0.475)  # x offset of the centres
+    shortcut = (seq.P[2][0, 3] - seq.P[3][0, 3]) / seq.P[2][0, 0]
+    assert abs(shortcut - colour.b) > 1e-3  # the shortcut would be wrong here
+    with pytest.raises(ValueError, match="camera"):
+        StereoCamera.from_sequence(seq, "infrared")

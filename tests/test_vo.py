@@ -1,0 +1,226 @@
+"""Stereo VO back end and estimator: RANSAC, Gauss-Newton (eq. 28), failure handling, CLI, real excerpt."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from dpclite.kitti import Sequence, read_poses, write_calib, write_poses, write_times
+from dpclite.lie import se3_exp, se3_inv, se3_log
+from dpclite.stereo_camera import StereoCamera, transform_points
+from dpclite.vo import StereoVO, estimate_motion, evaluate_vo, gauss_newton, ransac, run_vo
+
+CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
+XI_TRUE = np.array([0.05, -0.02, -1.1, 0.004, -0.012, 0.003])  # T_t+1,t: about 1.1 m forward
+
+
+def scene(rng, n=300):
+    """Points at t in the camera's view, and their noise-free measurements at t+1."""
+    p = np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-3, 2, n), rng.uniform(4, 50, n)])
+    T = se3_exp(XI_TRUE)
+    return p, CAM.project(transform_points(T, p)), T
+
+
+def pose_error(T_est, T_true):
+    xi = se3_log(se3_inv(T_true) @ T_est)
+    return np.linalg.norm(xi[:3]), np.linalg.norm(xi[3:])
+
+
+def test_gauss_newton_converges_to_true_motion_noise_free(rng):
+    p, y, T = scene(rng)
+    T_est, cost = gauss_newton(CAM, p, y, np.eye(4), steps=20)
+    dt, dr = pose_error(T_est, T)
+    assert dt < 1e-9 and dr < 1e-11
+    assert cost < 1e-12
+
+
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_gauss_newton_converges_quadratically(rng, symmetric):
+    """From identity to a 1.1 m motion: errors shrink quadratically (an exact Jacobian)."""
+    p, y, T = scene(rng)
+    err = [pose_error(gauss_newton(CAM, p, y, np.eye(4), steps=k, symmetric=symmetric, tol=0)[0], T)[0]
+           for k in (1, 2, 3, 4)]
+    assert err[0] > 0.05  # it started far away
+    for a, b in zip(err, err[1:]):
+        assert b < 5.0 * a**2 + 1e-14, err  # e_{k+1} ~ c e_k^2; a linear rate would break this
+
+
+def test_gauss_newton_cost_is_weighted_by_sigma(rng):
+    p, y, T = scene(rng)
+    y = y + rng.normal(0, 0.5, y.shape)
+    _, c1 = gauss_newton(CAM, p, y, np.eye(4), sigma_px=1.0)
+    _, c2 = gauss_newton(CAM, p, y, np.eye(4), sigma_px=0.5)
+    assert c2 == pytest.approx(4 * c1, rel=1e-6)
+    assert c1 == pytest.approx(y.size * 0.25, rel=0.2)  # ~ chi2 with 3N - 6 dof times sigma^2
+
+
+def test_ransac_recovers_motion_with_30_percent_outliers(rng):
+    p, y, T = scene(rng, 300)
+    y = y + rng.normal(0, 0.2, y.shape)
+    out = rng.random(len(p)) < 0.3
+    y[out] += rng.uniform(-60, 60, (out.sum(), 3))  # gross mismatches
+    T_r, inl_r = ransac(CAM, p, y, np.random.default_rng(1))
+    assert pose_error(T_r, T)[0] < 0.1  # a 3-point hypothesis: coarse
+    T_est, inl, cost = estimate_motion(CAM, p, y, np.random.default_rng(1))
+    dt, dr = pose_error(T_est, T)
+    assert dt < 0.01 and dr < 2e-4, (dt, dr)
+    assert not np.any(inl & out)  # no outlier kept
+    assert np.mean(inl[~out]) > 0.95  # nearly all inliers found
+
+
+# --------------------------------------------------------------------------- synthetic images
+def render_pair(cam: StereoCamera, x_cam: float, texture: np.ndarray, size=(480, 200)):
+    """Left/right images of two fronto-parallel textured planes (top: Z=8 m, bottom: Z=20 m)
+    seen from a camera at ``x_cam`` metres along x (texture: 100 px per metre)."""
+    w, h = size
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    z = np.where(v < h / 2, 8.0, 20.0).astype(np.float32)
+    out = []
+    for cx in (x_cam, x_cam + cam.b):
+        X = (u - cam.cu) * z / cam.fx + cx
+        Y = (v - cam.cv) * z / cam.fy
+        mx = (X * 100 + texture.shape[1] / 2).astype(np.float32)
+        my = (Y * 100 + texture.shape[0] / 2 + np.where(v < h / 2, 0, 900)).astype(np.float32)
+        out.append(cv2.remap(texture, mx, my, cv2.INTER_LINEAR))
+    return out
+
+
+@pytest.fixture(scope="module")
+def synthetic_frames():
+    rng = np.random.default_rng(7)
+    tex = cv2.GaussianBlur((rng.random((2400, 4000)) * 255).astype(np.float32), (0, 0), 2.0)
+    tex = cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    cam = StereoCamera(fx=400.0, fy=400.0, cu=240.0, cv=100.0, b=0.5)
+    step = 0.1  # m per frame along x
+    return cam, step, [render_pair(cam, i * step, tex) for i in range(6)]
+
+
+def test_blank_frames_are_flagged_and_bridged(synthetic_frames):
+    cam, step, frames = synthetic_frames
+    frames = list(frames)
+    h, w = frames[0][0].shape
+    frames[2] = (np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8))  # black
+    frames[4] = (np.full((h, w), 255, np.uint8), frames[4][1])  # saturated left image
+    vo = StereoVO(cam)
+    stats = [vo.step(L, R) for L, R in frames]
+    status = [s["status"] for s in stats]
+    assert status[0] == "first"
+    assert "bridged" in status[2] and "black" in status[2]
+    assert "bridged" in status[4] and "saturated" in status[4]
+    assert status[1] == status[3] == status[5] == "ok"
+    # the bridged frames repeat the last good motion (constant velocity)
+    assert np.allclose(stats[2]["relative"], stats[1]["relative"])
+    poses = [np.eye(4)]
+    for s in stats[1:]:
+        poses.append(poses[-1] @ s["relative"])
+    x = np.array([P[0, 3] for P in poses])
+    assert np.all(np.isfinite(np.stack(poses)))
+    # frame 3 is matched against frame 1 across the black frame; the path stays on track
+    assert np.allclose(x, step * np.arange(6), atol=0.02), x
+
+
+def test_textureless_and_unrelated_frames_do_not_crash(synthetic_frames, rng):
+    cam, step, frames = synthetic_frames
+    h, w = frames[0][0].shape
+    grey = np.full((h, w), 128, np.uint8)
+    noise = (rng.random((h, w)) * 255).astype(np.uint8)  # texture, but nothing matches
+    vo = StereoVO(cam)
+    stats = [vo.step(*frames[0]), vo.step(grey, grey), vo.step(noise, noise[:, ::-1].copy()), vo.step(*frames[3]),
+             vo.step(*frames[4])]
+    assert "textureless" in stats[1]["status"]
+    assert "bridged" in stats[2]["status"] and "too few" in stats[2]["status"]
+    assert stats[4]["status"] == "ok"
+    assert abs(stats[4]["relative"][0, 3] - step) < 0.02
+
+
+# --------------------------------------------------------------------------- KITTI layout + CLI
+@pytest.fixture(scope="module")
+def synthetic_root(tmp_path_factory, synthetic_frames):
+    cam, step, frames = synthetic_frames
+    root = tmp_path_factory.mktemp("kitti")
+    seq = root / "sequences" / "00"
+    for c in (0, 1):
+        (seq / f"image_{c}").mkdir(parents=True)
+    for i, (L, R) in enumerate(frames):
+        cv2.imwrite(str(seq / "image_0" / f"{i:06d}.png"), L)
+        cv2.imwrite(str(seq / "image_1" / f"{i:06d}.png"), R)
+    K = np.array([[cam.fx, 0, cam.cu], [0, cam.fy, cam.cv], [0, 0, 1.0]])
+    P0 = np.hstack([K, np.zeros((3, 1))])
+    P1 = np.hstack([K, K @ np.array([[-cam.b], [0], [0]])])
+    write_calib(seq / "calib.txt", {"P0": P0, "P1": P1})
+    write_times(seq / "times.txt", 0.1 * np.arange(len(frames)))
+    gt = np.stack([np.eye(4)] * len(frames))
+    gt[:, 0, 3] = step * np.arange(len(frames))
+    (root / "poses").mkdir()
+    write_poses(root / "poses" / "00.txt", gt)
+    return root
+
+
+def test_run_vo_on_kitti_layout_and_cache(synthetic_root, tmp_path, monkeypatch):
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path))
+    seq = Sequence(synthetic_root, "00")
+    res = run_vo(seq, cache=True)
+    ev = evaluate_vo(res, seq)
+    assert res.poses.shape == (6, 4, 4) and np.allclose(res.poses[0], np.eye(4))
+    assert ev["drift_pct"] < 5 and res.n_flagged == 0
+    cached = list((tmp_path / "cache" / "vo").glob("*.npz"))
+    assert len(cached) == 1
+    again = run_vo(seq, cache=True)  # read back, identical
+    assert np.array_equal(again.poses, res.poses) and [s["status"] for s in again.stats] == [s["status"] for s in res.stats]
+    other = run_vo(seq, frames=(1, 5), cache=True)  # another key
+    assert len(other.poses) == 4 and len(list((tmp_path / "cache" / "vo").glob("*.npz"))) == 2
+
+
+def test_cli_writes_valid_pose_file(synthetic_root, tmp_path):
+    out, stats = tmp_path / "est.txt", tmp_path / "stats.json"
+    r = subprocess.run([sys.executable, "-m", "dpclite", "vo", "--data", str(synthetic_root), "--sequence", "00",
+                        "--frames", "0:5", "--out", str(out), "--stats", str(stats), "--no-cache"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    poses = read_poses(out)
+    assert poses.shape == (5, 4, 4) and np.allclose(poses[0], np.eye(4))
+    assert len(out.read_text().strip().splitlines()) == 5
+    js = json.loads(stats.read_text())
+    assert js["summary"]["n_frames"] == 5 and len(js["frames"]) == 5
+    assert {"status", "inliers", "cost", "relative", "ms"} <= set(js["frames"][1])
+    assert abs(poses[-1][0, 3] - 0.4) < 0.05
+
+
+def test_bad_frames_argument_is_reported(synthetic_root):
+    with pytest.raises(ValueError, match="frames"):
+        run_vo(Sequence(synthetic_root, "00"), frames=(3, 99))
+
+
+# --------------------------------------------------------------------------- real KITTI excerpt
+@pytest.mark.kitti
+def test_real_excerpt_short_run(kitti_excerpt):
+    """06 frames 0-10, gray pair. Measured on the course machine: 1.2 %, 0.11 deg, drift 1.6 %;
+    the bounds are about twice that."""
+    seq = Sequence(kitti_excerpt, "06")
+    res = run_vo(seq, frames=(0, 11))
+    ev = evaluate_vo(res, seq)
+    assert res.n_flagged == 0
+    assert ev["trans_pct"] < 2.5 and ev["rot_deg"] < 0.25 and ev["drift_pct"] < 3.0, ev
+
+
+@pytest.mark.kitti
+def test_real_excerpt_colour_pair(kitti_excerpt):
+    """06 frames 0-5 with the colour pair (cameras 2/3), scored in camera 2's frame. Measured:
+    about 2 % per pair; bound 5 %."""
+    seq = Sequence(kitti_excerpt, "06")
+    res = run_vo(seq, frames=(0, 6), camera="colour")
+    ev = evaluate_vo(res, seq)
+    assert res.n_flagged == 0 and ev["trans_pct"] < 5.0 and ev["rot_deg"] < 0.3, ev
+
+
+def test_cli_reports_bad_frames_without_traceback(synthetic_root, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "dpclite", "vo", "--data", str(synthetic_root), "--sequence", "00",
+                        "--frames", "2:40", "--out", str(tmp_path / "x.txt"), "--no-cache"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "frames 2:40" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.txt").exists()
