@@ -1,0 +1,83 @@
+"""Benchmark of the synthetic-world renderer (chapter 4): stereo frames per second.
+
+Renders the frames of one default drive and reports the median time per stereo frame for
+the grayscale pair (cameras 0/1), the colour pair (2/3), and a complete dataset frame
+(all four cameras plus PNG encoding, as ``synthetic_dataset`` writes it). Prints the
+machine and its load average: on a shared machine other jobs slow every number down.
+
+    python benchmarks/sim_bench.py [--frames 100] [--resolution half|full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from dpclite.sim import SimParams, T_cam_cam0, build_world, true_projections
+from dpclite.sim_render import Camera, make_textures, render
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",)
+    return (f"{platform.node()}: {model}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, "
+            f"OpenCV {cv2.__version__}, numpy {np.__version__}; load average {load[0]:.2f} "
+            f"(other jobs running share the CPUs)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--resolution", choices=("half", "full"), default="half")
+    parser.add_argument("--seed", type=int, default=2018)
+    args = parser.parse_args()
+
+    print(machine())
+    t0 = time.perf_counter()
+    textures = make_textures(args.seed)
+    t_tex = time.perf_counter() - t0
+    params = SimParams(seed=args.seed, n_frames=args.frames, resolution=args.resolution)
+    t0 = time.perf_counter()
+    world = build_world(params, 0)
+    t_world = time.perf_counter() - t0
+    P, (W, H) = true_projections(args.resolution)
+    cams = {k: Camera(P[k][:, :3], W, H) for k in range(4)}
+    T_cc0 = {k: T_cam_cam0(P[k]) for k in range(4)}
+    print(f"textures {t_tex:.2f} s, world ({len(world.scene)} quads) and drive {t_world:.2f} s; "
+          f"{args.frames} frames at {W}x{H}")
+
+    def time_pair(pair, encode=False):
+        times = []
+        for i in range(args.frames):
+            T_c0_G = np.linalg.inv(world.drive.poses[i])
+            t = time.perf_counter()
+            for k in pair:
+                img = render(world.scene, textures, cams[k], T_cc0[k] @ T_c0_G, colour=k >= 2)
+                if encode:
+                    cv2.imencode(".png", img if k < 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
+                                 [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            times.append(time.perf_counter() - t)
+        return statistics.median(times)
+
+    gray = time_pair((0, 1))
+    colour = time_pair((2, 3))
+    full = time_pair((0, 1, 2, 3), encode=True)
+    print(f"grayscale stereo pair (cams 0/1): median {gray * 1e3:6.1f} ms  -> {1 / gray:5.1f} stereo frames/s")
+    print(f"colour stereo pair    (cams 2/3): median {colour * 1e3:6.1f} ms  -> {1 / colour:5.1f} stereo frames/s")
+    print(f"dataset frame (4 cams + PNG)    : median {full * 1e3:6.1f} ms  -> {1 / full:5.1f} frames/s")
+    print(machine())
+
+
+if __name__ == "__main__":
+    main()
