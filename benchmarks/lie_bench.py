@@ -20,6 +20,8 @@ import time
 import numpy as np
 import torch
 
+from machine_info import cpu_name
+
 from dpclite import lie
 
 FUNCTIONS = [
@@ -28,15 +30,6 @@ FUNCTIONS = [
 ]
 
 
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def timings(fn, repeats: int) -> tuple[float, float]:

@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 
+from machine_info import cpu_name
+
 from dpclite import lie, metrics
 
 
@@ -33,15 +35,6 @@ def synthetic_drive(rng: np.random.Generator, n: int = 4541) -> tuple[np.ndarray
     return np.array(est), np.array(gt)
 
 
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:

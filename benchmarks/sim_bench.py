@@ -12,28 +12,18 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 
 import cv2
 import numpy as np
 
+from machine_info import machine_description
+
 from dpclite.sim import SimParams, T_cam_cam0, build_world, true_projections
 from dpclite.sim_render import Camera, make_textures, render
 
 
-def machine() -> str:
-    model = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",)
-    return (f"{platform.node()}: {model}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, "
-            f"OpenCV {cv2.__version__}, numpy {np.__version__}; load average {load[0]:.2f} "
-            f"(other jobs running share the CPUs)")
 
 
 def main() -> None:
@@ -43,7 +33,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=2018)
     args = parser.parse_args()
 
-    print(machine())
+    print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__}")
     t0 = time.perf_counter()
     textures = make_textures(args.seed)
     t_tex = time.perf_counter() - t0
@@ -76,7 +66,7 @@ def main() -> None:
     print(f"grayscale stereo pair (cams 0/1): median {gray * 1e3:6.1f} ms  -> {1 / gray:5.1f} stereo frames/s")
     print(f"colour stereo pair    (cams 2/3): median {colour * 1e3:6.1f} ms  -> {1 / colour:5.1f} stereo frames/s")
     print(f"dataset frame (4 cams + PNG)    : median {full * 1e3:6.1f} ms  -> {1 / full:5.1f} frames/s")
-    print(machine())
+    print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__}")
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ import time
 import cv2
 import numpy as np
 
+from machine_info import cpu_name
+
 from dpclite.kitti import Sequence
 from dpclite.paths import kitti_excerpt_dir
 from dpclite.stereo_camera import StereoCamera
@@ -90,15 +92,6 @@ def run_pipeline(make, images, frames, camera) -> tuple[VOResult, list[float]]:
     return VOResult(np.stack(poses), stats, frames, camera), ms[1:]
 
 
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:
