@@ -13,6 +13,15 @@ sits at ``+b`` along the left camera's x axis (CONVENTIONS.md). A point
 Its inverse (triangulation from the disparity ``d = uL - uR``) is ``Z = fx b / d``. A
 disparity error ``delta d`` moves the depth by ``Z^2 / (fx b) * delta d``: depth
 uncertainty grows as ``Z^2``.
+
+KITTI's colour cameras are not exactly on one line with camera 0: the projections
+P2/P3 put the right camera's centre a few mm off the left's in y and z too (on 06:
+``(0.5354, -0.0033, 0.0029)`` m). ``by``/``bz`` carry that offset, and then::
+
+    uR = fx (X - b) / (Z - bz) + cu,   Z = (fx b - (uR - cu) bz) / (uL - uR)
+
+(``by`` moves only vR, which is not measured). With ``by = bz = 0`` (the gray pair) this
+is the model above.
 """
 
 from __future__ import annotations
@@ -33,10 +42,15 @@ class StereoCamera:
     cu: float
     cv: float
     b: float  # baseline in metres, > 0 (right camera at +b along x)
+    by: float = 0.0  # right camera centre minus left camera centre, y (m): 0 on an ideal rectified pair
+    bz: float = 0.0  # ... and z (m); KITTI's colour pair has a few mm of each (module docstring)
 
     def __post_init__(self):
         if not (self.fx > 0 and self.fy > 0 and self.b > 0):
             raise ValueError(f"StereoCamera needs fx, fy, b > 0, got fx={self.fx}, fy={self.fy}, b={self.b}")
+        if not (abs(self.by) < self.b and abs(self.bz) < self.b):
+            raise ValueError(f"StereoCamera: the right camera must sit mainly along x, got b={self.b}, "
+                             f"by={self.by}, bz={self.bz}")
 
     @classmethod
     def from_sequence(cls, seq, camera: str = "gray") -> "StereoCamera":
@@ -44,12 +58,13 @@ class StereoCamera:
 
         The baseline is the x offset between the TRUE camera centres (``-K^-1 P[:,3]``),
         not the ``(P_l[0,3] - P_r[0,3]) / fx`` shortcut, which differs by 0.2-0.5 % on the
-        colour pair of real KITTI.
+        colour pair of real KITTI; the y and z offsets of the centres go to ``by``/``bz``.
         """
         left, right = camera_indices(camera)
         K = np.asarray(seq.K(left), dtype=np.float64)
-        b = float(seq.camera_centre(right)[0] - seq.camera_centre(left)[0])
-        return cls(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), b)
+        c = np.asarray(seq.camera_centre(right), dtype=np.float64) - np.asarray(seq.camera_centre(left), dtype=np.float64)
+        return cls(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(c[0]), float(c[1]),
+                   float(c[2]))
 
     @property
     def K(self) -> np.ndarray:
@@ -61,7 +76,10 @@ class StereoCamera:
         inv_z = 1.0 / p[..., 2]
         uL = self.fx * p[..., 0] * inv_z + self.cu
         vL = self.fy * p[..., 1] * inv_z + self.cv
-        uR = uL - self.fx * self.b * inv_z
+        if self.bz == 0.0:
+            uR = uL - self.fx * self.b * inv_z
+        else:
+            uR = self.fx * (p[..., 0] - self.b) / (p[..., 2] - self.bz) + self.cu
         return np.stack([uL, vL, uR], axis=-1)
 
     def triangulate(self, y: np.ndarray) -> np.ndarray:
@@ -73,7 +91,7 @@ class StereoCamera:
         d = y[..., 0] - y[..., 2]
         if np.any(d <= 0):
             raise ValueError(f"triangulate: {int(np.sum(d <= 0))} measurement(s) with disparity <= 0")
-        z = self.fx * self.b / d
+        z = (self.fx * self.b - (y[..., 2] - self.cu) * self.bz) / d
         x = (y[..., 0] - self.cu) * z / self.fx
         yy = (y[..., 1] - self.cv) * z / self.fy
         return np.stack([x, yy, z], axis=-1)
@@ -89,8 +107,9 @@ class StereoCamera:
         J[..., 0, 2] = -self.fx * x * iz2
         J[..., 1, 1] = self.fy * iz
         J[..., 1, 2] = -self.fy * y * iz2
-        J[..., 2, 0] = self.fx * iz
-        J[..., 2, 2] = -self.fx * (x - self.b) * iz2
+        izr = 1.0 / (z - self.bz)  # inverse depth in the right camera
+        J[..., 2, 0] = self.fx * izr
+        J[..., 2, 2] = -self.fx * (x - self.b) * izr * izr
         return J
 
     def depth_std(self, z: np.ndarray, disparity_std: float = 1.0) -> np.ndarray:

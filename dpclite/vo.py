@@ -37,7 +37,8 @@ from dpclite.lie import se3_exp, se3_inv, so3_wedge
 from dpclite.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
 from dpclite.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
 
-CACHE_VERSION = 1  # part of the cache key: bump it when the estimator's output changes
+CACHE_VERSION = 2  # part of the cache key: bump it when the estimator's output changes (2: colour pair
+# modelled with the y and z offsets of its camera centres)
 
 
 @dataclass(frozen=True)

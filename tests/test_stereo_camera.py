@@ -1,5 +1,7 @@
 """Rectified stereo model: projection, triangulation and the Jacobians of eq. 28."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -7,17 +9,32 @@ from dpclite.lie import se3_exp
 from dpclite.stereo_camera import (StereoCamera, point_jacobian_left, reprojection_jacobian, transform_points)
 
 CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
+# KITTI 06's colour pair: the right camera's centre is also off the left's by a few mm in y and z
+CAM_COLOUR = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5354, by=-0.0033, bz=0.0029)
 
 
 def random_points(rng, n):
     return np.column_stack([rng.uniform(-10, 10, n), rng.uniform(-2, 2, n), rng.uniform(3, 60, n)])
 
 
-def test_triangulation_round_trip(rng):
+@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR], ids=["collinear", "offset_centres"])
+def test_triangulation_round_trip(rng, cam):
     p = random_points(rng, 200)
-    y = CAM.project(p)
-    assert np.allclose(CAM.triangulate(y), p, rtol=1e-12, atol=1e-10)
-    assert np.allclose(CAM.project(CAM.triangulate(y)), y, atol=1e-9)
+    y = cam.project(p)
+    assert np.allclose(cam.triangulate(y), p, rtol=1e-12, atol=1e-10)
+    assert np.allclose(cam.project(cam.triangulate(y)), y, atol=1e-9)
+
+
+def test_right_projection_uses_the_right_camera_centre(rng):
+    """uR is the pinhole projection from the right camera's own centre (b, by, bz)."""
+    p = random_points(rng, 50)
+    c = np.array([CAM_COLOUR.b, CAM_COLOUR.by, CAM_COLOUR.bz])
+    pr = p - c  # the points in the right camera's frame (same rotation after rectification)
+    uR = CAM_COLOUR.fx * pr[:, 0] / pr[:, 2] + CAM_COLOUR.cu
+    assert np.allclose(CAM_COLOUR.project(p)[:, 2], uR, rtol=0, atol=1e-9)
+    # ignoring bz would move uR by up to tenths of a pixel at these depths
+    no_bz = replace(CAM_COLOUR, bz=0.0)
+    assert np.abs(CAM_COLOUR.project(p)[:, 2] - no_bz.project(p)[:, 2]).max() > 0.05
 
 
 def test_projection_is_rectified():
@@ -37,27 +54,29 @@ def test_depth_std_matches_perturbed_disparity(rng):
     assert np.allclose(dz / 1e-3, CAM.depth_std(z), rtol=1e-3)
 
 
-def test_projection_jacobian_matches_finite_differences(rng):
+@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR], ids=["collinear", "offset_centres"])
+def test_projection_jacobian_matches_finite_differences(rng, cam):
     p = random_points(rng, 20)
-    J = CAM.projection_jacobian(p)
+    J = cam.projection_jacobian(p)
     h = 1e-6
     for k in range(3):
         dp = np.zeros(3)
         dp[k] = h
-        fd = (CAM.project(p + dp) - CAM.project(p - dp)) / (2 * h)
+        fd = (cam.project(p + dp) - cam.project(p - dp)) / (2 * h)
         assert np.allclose(J[:, :, k], fd, rtol=1e-6, atol=1e-6)
 
 
-def test_reprojection_jacobian_left_perturbation_matches_finite_differences(rng):
+@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR], ids=["collinear", "offset_centres"])
+def test_reprojection_jacobian_left_perturbation_matches_finite_differences(rng, cam):
     p = random_points(rng, 20)
     T = se3_exp(np.array([0.1, -0.05, 1.2, 0.02, -0.03, 0.01]))
-    G = reprojection_jacobian(CAM, transform_points(T, p))
+    G = reprojection_jacobian(cam, transform_points(T, p))
     h = 1e-6
     for k in range(6):
         d = np.zeros(6)
         d[k] = h
-        plus = CAM.project(transform_points(se3_exp(d) @ T, p))
-        minus = CAM.project(transform_points(se3_exp(-d) @ T, p))
+        plus = cam.project(transform_points(se3_exp(d) @ T, p))
+        minus = cam.project(transform_points(se3_exp(-d) @ T, p))
         assert np.allclose(G[:, :, k], (plus - minus) / (2 * h), rtol=1e-5, atol=1e-5), f"column {k}"
 
 
@@ -71,6 +90,8 @@ def test_point_jacobian_is_I_minus_skew():
 def test_bad_camera_is_rejected():
     with pytest.raises(ValueError, match="b > 0"):
         StereoCamera(700.0, 700.0, 600.0, 180.0, -0.5)
+    with pytest.raises(ValueError, match="mainly along x"):
+        StereoCamera(700.0, 700.0, 600.0, 180.0, 0.5, bz=0.6)
 
 
 class _FakeSequence:
@@ -80,7 +101,7 @@ class _FakeSequence:
     def __init__(self):
         K = np.array([[700.0, 0, 600.0], [0, 700.0, 180.0], [0, 0, 1.0]])
         self.P = {0: np.hstack([K, np.zeros((3, 1))]), 1: np.hstack([K, K @ [[-0.54], [0], [0]]]),
-                  2: np.hstack([K, K @ [[0.06], [0.0], [0.006]]]), 3: np.hstack([K, K @ [[-0.475], [0.0], [0.003]]])}
+                  2: np.hstack([K, K @ [[0.06], [0.001], [0.006]]]), 3: np.hstack([K, K @ [[-0.475], [-0.002], [0.003]]])}
 
     def K(self, cam):
         return self.P[cam][:, :3]
@@ -95,6 +116,8 @@ def test_colour_baseline_uses_true_camera_centres():
     colour = StereoCamera.from_sequence(seq, "colour")
     assert gray.b == pytest.approx(0.54)
     assert colour.b == pytest.approx(0.06 + 0.475)  # x offset of the centres
+    assert colour.by == pytest.approx(0.003) and colour.bz == pytest.approx(0.003)  # y, z offsets too
+    assert gray.by == 0.0 and gray.bz == 0.0
     shortcut = (seq.P[2][0, 3] - seq.P[3][0, 3]) / seq.P[2][0, 0]
     assert abs(shortcut - colour.b) > 1e-3  # the shortcut would be wrong here
     with pytest.raises(ValueError, match="camera"):
