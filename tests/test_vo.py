@@ -13,7 +13,7 @@ import pytest
 from dpclite.kitti import Sequence, read_poses, write_calib, write_poses, write_times
 from dpclite.lie import se3_exp, se3_inv, se3_log
 from dpclite.stereo_camera import StereoCamera, transform_points
-from dpclite.vo import StereoVO, estimate_motion, evaluate_vo, gauss_newton, ransac, run_vo
+from dpclite.vo import StereoVO, VOResult, estimate_motion, evaluate_vo, gauss_newton, ransac, run_vo
 
 CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
 XI_TRUE = np.array([0.05, -0.02, -1.1, 0.004, -0.012, 0.003])  # T_t+1,t: about 1.1 m forward
@@ -57,6 +57,19 @@ def test_gauss_newton_cost_is_weighted_by_sigma(rng):
     _, c2 = gauss_newton(CAM, p, y, np.eye(4), sigma_px=0.5)
     assert c2 == pytest.approx(4 * c1, rel=1e-6)
     assert c1 == pytest.approx(y.size * 0.25, rel=0.2)  # ~ chi2 with 3N - 6 dof times sigma^2
+
+
+def test_gauss_newton_weights_matches_by_their_sigma(rng):
+    """Sigma_y per match (eq. 27): noisy matches given a large sigma barely pull the estimate."""
+    p, y, T = scene(rng, 400)
+    noisy = np.arange(len(p)) % 2 == 0
+    sigma = np.where(noisy, 3.0, 0.1)
+    y = y + rng.normal(0, 1, y.shape) * sigma[:, None]
+    T_w, _ = gauss_newton(CAM, p, y, np.eye(4), steps=20, sigma_px=sigma)
+    T_u, _ = gauss_newton(CAM, p, y, np.eye(4), steps=20)
+    T_clean, _ = gauss_newton(CAM, p[~noisy], y[~noisy], np.eye(4), steps=20)
+    assert pose_error(T_w, T)[0] < 0.5 * pose_error(T_u, T)[0]
+    assert pose_error(T_w, T_clean)[0] < 0.2 * pose_error(T_u, T_clean)[0]  # ~ the clean half alone
 
 
 def test_ransac_recovers_motion_with_30_percent_outliers(rng):
@@ -113,6 +126,8 @@ def test_blank_frames_are_flagged_and_bridged(synthetic_frames):
     assert "bridged" in status[2] and "black" in status[2]
     assert "bridged" in status[4] and "saturated" in status[4]
     assert status[1] == status[3] == status[5] == "ok"
+    res = VOResult(np.stack([np.eye(4)] * 6), stats, (0, 6), "gray")
+    assert res.n_flagged == 2 and res.summary()["n_flagged"] == 2 and res.to_json()["summary"]["n_flagged"] == 2
     # the bridged frames repeat the last good motion (constant velocity)
     assert np.allclose(stats[2]["relative"], stats[1]["relative"])
     poses = [np.eye(4)]
