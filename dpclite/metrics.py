@@ -86,6 +86,36 @@ def rebase(poses: np.ndarray) -> np.ndarray:
     return se3_inv(poses[0]) @ poses
 
 
+def poses_from_relative(relative, first: np.ndarray | None = None) -> np.ndarray:
+    """Absolute poses from relative motions: ``T_0i = T_0,i-1 T_{i-1,i}``.
+
+    ``relative``: ``[N-1, 4, 4]``, entry k the motion ``T_{k,k+1}`` (the frame-to-frame
+    output of a VO, or :func:`relative_from_poses`); ``first``: ``T_00`` (default the
+    identity, as in KITTI's pose files). Returns ``[N, 4, 4]`` float64. The inverse of
+    :func:`relative_from_poses`.
+    """
+    rel = np.asarray(relative, dtype=np.float64)
+    if rel.ndim != 3 or rel.shape[1:] != (4, 4):
+        raise ValueError(f"relative motions: expected shape [N-1, 4, 4], got {rel.shape}")
+    out = np.empty((rel.shape[0] + 1, 4, 4))
+    out[0] = np.eye(4) if first is None else np.asarray(first, dtype=np.float64)
+    for k in range(rel.shape[0]):
+        out[k + 1] = out[k] @ rel[k]
+    return out
+
+
+def relative_from_poses(poses) -> np.ndarray:
+    """Frame-to-frame motions ``T_{i,i+1} = T_0i^-1 T_0,i+1`` of ``[N, 4, 4]`` poses: ``[N-1, 4, 4]``.
+
+    A true matrix inverse (not ``se3_inv``), so that :func:`poses_from_relative` gives the
+    poses back to rounding even for KITTI's 7-digit, not quite orthonormal rotations.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] < 1:
+        raise ValueError(f"poses: expected shape [N, 4, 4] with N >= 1, got {poses.shape}")
+    return np.linalg.inv(poses[:-1]) @ poses[1:]
+
+
 def select_frames(gt: np.ndarray, first: int, stop: int | None = None) -> np.ndarray:
     """Ground truth of frames ``first .. stop-1`` (Python slice), re-based so frame ``first`` is identity."""
     gt = np.asarray(gt, dtype=np.float64)

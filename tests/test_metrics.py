@@ -312,3 +312,22 @@ def test_end_frame_strictly_exceeds_the_length():
     sg = seg["segments"]
     np.testing.assert_array_equal(sg["last"] - sg["first"], sg["length"].astype(int) + 1)
     np.testing.assert_allclose(sg["trans_pct"], 2.0 * (sg["length"] + 1) / sg["length"], rtol=1e-9)
+
+
+def test_poses_from_relative_and_back(drive):
+    est, _ = drive
+    rel = [np.linalg.inv(est[i]) @ est[i + 1] for i in range(len(est) - 1)]  # loop reference
+    np.testing.assert_allclose(metrics.relative_from_poses(est), rel, atol=1e-12)
+    back = metrics.poses_from_relative(metrics.relative_from_poses(est))
+    assert back.shape == est.shape
+    np.testing.assert_allclose(back, est, atol=1e-9)
+    # composition order: T_0i = T_0,i-1 T_{i-1,i} (a step forward, then a turn, differs from the reverse)
+    step, turn = pose(np.eye(3), [0, 0, 1.0]), pose(ry(0.5), [0, 0, 0])
+    P = metrics.poses_from_relative(np.array([step, turn, step]))
+    np.testing.assert_allclose(P[3], step @ turn @ step, atol=1e-15)
+    np.testing.assert_allclose(P[3, :3, 3], [math.sin(0.5), 0, 1 + math.cos(0.5)], atol=1e-12)
+    start = pose(ry(0.1), [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(metrics.poses_from_relative(np.array([step]), first=start)[1], start @ step)
+    assert metrics.poses_from_relative(np.zeros((0, 4, 4))).shape == (1, 4, 4)
+    with pytest.raises(ValueError, match="relative motions"):
+        metrics.poses_from_relative(est[:, :3, :])
