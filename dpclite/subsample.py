@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import shutil
@@ -92,12 +93,19 @@ def parse_frames(specs: list[str] | None) -> Range | dict[str, Range] | None:
 # --------------------------------------------------------------------------- progress
 
 class ProgressBar:
-    """A plain textual progress bar on a stream (stderr by default), redrawn in place."""
+    """A plain textual progress bar on a stream (stderr by default), redrawn in place.
 
-    def __init__(self, total: int, label: str, stream: TextIO | None = None, width: int = 30):
-        self.total, self.label, self.width = max(int(total), 1), label, width
+    Shows done/total, the elapsed time and an estimate of the time left (from the mean rate
+    so far); redrawn when the bar grows or at least every ``interval`` seconds, so a long
+    sequence of a full download keeps its estimate fresh without flooding a log file.
+    """
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = None, width: int = 30,
+                 interval: float = 1.0):
+        self.total, self.label, self.width, self.interval = max(int(total), 1), label, width, interval
         self.stream = stream if stream is not None else sys.stderr
         self.done, self._shown, self._start = 0, -1, time.perf_counter()
+        self._last_draw = -math.inf
         self._draw()
 
     def update(self, n: int = 1) -> None:
@@ -105,13 +113,15 @@ class ProgressBar:
         self._draw()
 
     def _draw(self) -> None:
+        now = time.perf_counter()
         filled = self.width * self.done // self.total
-        if filled == self._shown and self.done < self.total:
+        if filled == self._shown and self.done < self.total and now - self._last_draw < self.interval:
             return
-        self._shown = filled
+        self._shown, self._last_draw = filled, now
         bar = "#" * filled + "-" * (self.width - filled)
-        elapsed = time.perf_counter() - self._start
-        self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} {elapsed:5.1f}s")
+        elapsed = now - self._start
+        left = f", ~{elapsed * (self.total - self.done) / self.done:.0f} s left" if 0 < self.done < self.total else ""
+        self.stream.write(f"\r{self.label} [{bar}] {self.done}/{self.total} {elapsed:5.1f} s{left}   ")
         self.stream.flush()
 
     def close(self) -> None:
@@ -283,7 +293,7 @@ def subsample(kitti_root: str | os.PathLike, out: str | os.PathLike, sequences=N
     _write_manifest(out, manifest)
     methods: set = set()
     entries = {}
-    for s, (a, b) in ranges.items():
+    for index, (s, (a, b)) in enumerate(ranges.items(), start=1):
         seq = seqs[s]
         dst = out / "sequences" / s
         dst.mkdir(parents=True)
@@ -305,7 +315,7 @@ def subsample(kitti_root: str | os.PathLike, out: str | os.PathLike, sequences=N
             rel = f"{CACHE_FOLDER}/{s}/image_{cam}.npy"
             (out / rel).parent.mkdir(parents=True, exist_ok=True)
             caches[cam] = (rel, np.lib.format.open_memmap(out / rel, mode="w+", dtype=np.uint8, shape=shape))
-        bar = ProgressBar(b - a, f"sequence {s}", stream) if progress else None
+        bar = ProgressBar(b - a, f"sequence {s} ({index}/{len(ranges)})", stream) if progress else None
         for k in range(b - a):
             for cam, n in counts.items():
                 if k < n:

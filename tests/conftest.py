@@ -24,3 +24,18 @@ def kitti_excerpt():
     if path is None:
         pytest.skip("the KITTI excerpt is not linked at data/kitti_excerpt (see data/README.md)")
     return path
+
+
+@pytest.fixture(scope="session")
+def kitti_fake():
+    """The tiny KITTI-layout builders of ``tests/kitti_fixtures.py`` (``make_dataset``,
+    ``projection``, ``CENTRES``, ``FX``, ...), loaded by path so that tests need no
+    ``sys.path`` trick and work under any pytest import mode."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).with_name("kitti_fixtures.py")
+    spec = importlib.util.spec_from_file_location("dpclite_tests_kitti_fixtures", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

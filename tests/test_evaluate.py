@@ -117,6 +117,7 @@ def test_frames_and_camera_two(tmp_path, rng, capsys):
     assert code == 2 and "--calib" in err
 
 
+@pytest.mark.kitti
 def test_real_excerpt_camera_two_end_to_end(kitti_excerpt, tmp_path, capsys):
     seq = kitti.Sequence(kitti_excerpt, "06")
     for cam in (1, 2, 3):

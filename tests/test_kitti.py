@@ -1,7 +1,8 @@
 """Tests of dpclite.kitti: readers/writers, Sequence, and every malformed-input error.
 
-Tiny datasets are written in tmp_path (so these run without KITTI); the tests marked
-``kitti`` read the real excerpt and skip without it.
+Tiny datasets are written in tmp_path by ``tests/kitti_fixtures.py`` (the ``kitti_fake``
+fixture), so these run without KITTI; the tests marked ``kitti`` read the real excerpt and
+skip without it.
 """
 
 from __future__ import annotations
@@ -16,67 +17,18 @@ from dpclite import kitti
 from dpclite.kitti import (KittiFormatError, KittiFrameError, KittiMissingError, Sequence, list_sequences,
                            read_calib, read_poses, read_times, write_calib, write_poses, write_times)
 
-FX, FY, CX, CY = 100.0, 101.0, 16.0, 8.0
 
-
-# --------------------------------------------------------------------------- builders
-
-def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
-    """Uniform-ish random rotations from QR of Gaussian matrices (det fixed to +1)."""
-    q, r = np.linalg.qr(rng.standard_normal((n, 3, 3)))
-    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
-    q[np.linalg.det(q) < 0, :, 0] *= -1
-    return q
-
-
-def random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
-    T = np.tile(np.eye(4), (n, 1, 1))
-    T[:, :3, :3] = random_rotations(rng, n)
-    T[:, :3, 3] = rng.normal(scale=50.0, size=(n, 3))
-    return T
-
-
-def projection(centre) -> np.ndarray:
-    """Rectified P = K [I | -c] of a camera whose optical centre is ``c`` in camera-0 coordinates."""
-    K = np.array([[FX, 0, CX], [0, FY, CY], [0, 0, 1.0]])
-    return K @ np.hstack([np.eye(3), -np.asarray(centre, float)[:, None]])
-
-
-CENTRES = {0: [0, 0, 0], 1: [0.5, 0, 0], 2: [-0.06, 0.002, -0.006], 3: [0.47, -0.002, -0.003]}
-
-
-def make_dataset(root: Path, rng: np.random.Generator, seq: str = "00", n: int = 5, colour_n: int | None = 3,
-                 size=(32, 16), n_listed: int | None = None, poses: bool = True) -> Path:
-    """Write a tiny KITTI-layout sequence: gray pair of n frames, colour pair of colour_n frames."""
-    w, h = size
-    seq_dir = root / "sequences" / seq
-    n_listed = n_listed or n + 4  # like the excerpt: times/poses list more frames than have images
-    write_calib(seq_dir / "calib.txt", {**{f"P{c}": projection(CENTRES[c]) for c in range(4)},
-                                        "Tr": np.arange(12, dtype=float)})
-    write_times(seq_dir / "times.txt", 0.1 * np.arange(n_listed))
-    if poses:
-        T = np.tile(np.eye(4), (n_listed, 1, 1))
-        T[:, 2, 3] = np.arange(n_listed) * 1.0
-        T[1:, :3, :3] = random_rotations(rng, n_listed - 1)
-        write_poses(root / "poses" / f"{seq}.txt", T)
-    cams = [(0, n), (1, n)] + ([(2, colour_n), (3, colour_n)] if colour_n else [])
-    for cam, count in cams:
-        (seq_dir / f"image_{cam}").mkdir(parents=True, exist_ok=True)
-        for i in range(count):
-            shape = (h, w) if cam < 2 else (h, w, 3)
-            cv2.imwrite(str(seq_dir / f"image_{cam}" / f"{i:06d}.png"), rng.integers(0, 256, shape, dtype=np.uint8))
-    return root
-
+# --------------------------------------------------------------------------- the tiny dataset
 
 @pytest.fixture
-def fake(tmp_path, rng) -> Path:
-    return make_dataset(tmp_path / "kitti", rng)
+def fake(tmp_path, rng, kitti_fake) -> Path:
+    return kitti_fake.make_dataset(tmp_path / "kitti", rng)
 
 
 # --------------------------------------------------------------------------- poses
 
-def test_poses_round_trip(tmp_path, rng):
-    T = random_poses(rng, 20)
+def test_poses_round_trip(tmp_path, rng, kitti_fake):
+    T = kitti_fake.random_poses(rng, 20)
     path = write_poses(tmp_path / "p.txt", T)
     back = read_poses(path)
     assert back.shape == (20, 4, 4) and back.dtype == np.float64
@@ -88,9 +40,9 @@ def test_poses_round_trip(tmp_path, rng):
     assert np.array_equal(read_poses(tmp_path / "q.txt"), back)
 
 
-def test_poses_with_kitti_precision_are_accepted(tmp_path, rng):
+def test_poses_with_kitti_precision_are_accepted(tmp_path, rng, kitti_fake):
     """7 significant digits (KITTI's ground truth) must pass the rotation check."""
-    T = random_poses(rng, 200)
+    T = kitti_fake.random_poses(rng, 200)
     text = "\n".join(" ".join(f"{v:.6e}" for v in t[:3].ravel()) for t in T)
     (tmp_path / "p.txt").write_text(text + "\n")
     np.testing.assert_allclose(read_poses(tmp_path / "p.txt"), T, atol=1e-4)
@@ -103,8 +55,8 @@ def test_poses_with_kitti_precision_are_accepted(tmp_path, rng):
     (lambda rows: rows[1].__setitem__(0, "nan"), "non-finite"),
     (lambda rows: rows[1].__setitem__(0, str(float(rows[1][0]) * 1.01)), "not a rotation"),
 ])
-def test_read_poses_errors_name_file_and_line(tmp_path, rng, corrupt, message):
-    T = random_poses(rng, 3)
+def test_read_poses_errors_name_file_and_line(tmp_path, rng, corrupt, message, kitti_fake):
+    T = kitti_fake.random_poses(rng, 3)
     rows = [[f"{v:.12e}" for v in t[:3].ravel()] for t in T]
     corrupt(rows)
     path = tmp_path / "bad.txt"
@@ -126,8 +78,8 @@ def test_read_poses_rejects_reflection_empty_and_missing(tmp_path):
         read_poses(tmp_path / "nope.txt")
 
 
-def test_write_poses_rejects_bad_input(tmp_path, rng):
-    T = random_poses(rng, 2)
+def test_write_poses_rejects_bad_input(tmp_path, rng, kitti_fake):
+    T = kitti_fake.random_poses(rng, 2)
     with pytest.raises(ValueError, match="shape"):
         write_poses(tmp_path / "p.txt", T[0])
     bad = T.copy()
@@ -142,8 +94,8 @@ def test_write_poses_rejects_bad_input(tmp_path, rng):
 
 # --------------------------------------------------------------------------- calib and times
 
-def test_calib_round_trip_keeps_other_keys(tmp_path):
-    calib = {f"P{c}": projection(CENTRES[c]) for c in range(4)}
+def test_calib_round_trip_keeps_other_keys(tmp_path, kitti_fake):
+    calib = {f"P{c}": kitti_fake.projection(kitti_fake.CENTRES[c]) for c in range(4)}
     calib["Tr"] = np.linspace(-1, 1, 12)
     back = read_calib(write_calib(tmp_path / "calib.txt", calib))
     assert list(back) == ["P0", "P1", "P2", "P3", "Tr"]
@@ -153,8 +105,8 @@ def test_calib_round_trip_keeps_other_keys(tmp_path):
 
 
 @pytest.mark.parametrize("drop", ["P0", "P1"])
-def test_calib_without_gray_projection_fails(tmp_path, drop):
-    calib = {f"P{c}": projection(CENTRES[c]) for c in range(4)}
+def test_calib_without_gray_projection_fails(tmp_path, drop, kitti_fake):
+    calib = {f"P{c}": kitti_fake.projection(kitti_fake.CENTRES[c]) for c in range(4)}
     path = tmp_path / "calib.txt"
     path.write_text("".join(f"{k}: {' '.join(map(str, v.ravel()))}\n" for k, v in calib.items() if k != drop))
     with pytest.raises(KittiFormatError, match=f"no {drop}") as err:
@@ -171,8 +123,9 @@ def test_calib_without_gray_projection_fails(tmp_path, drop):
 def test_calib_malformed(tmp_path, text, message):
     path = tmp_path / "calib.txt"
     path.write_text(text)
-    with pytest.raises(KittiFormatError, match=message):
+    with pytest.raises(KittiFormatError, match=message) as err:
         read_calib(path)
+    assert str(path) in str(err.value)
 
 
 def test_times_round_trip_and_errors(tmp_path):
@@ -223,11 +176,12 @@ def test_sequence_id_forms(fake):
     assert list_sequences(fake) == ["00"]
 
 
-def test_camera_geometry(fake):
+def test_camera_geometry(fake, kitti_fake):
     seq = Sequence(fake, 0)
-    for cam, centre in CENTRES.items():
+    for cam, centre in kitti_fake.CENTRES.items():
         np.testing.assert_allclose(seq.camera_centre(cam), centre, atol=1e-12)
-        np.testing.assert_allclose(seq.K(cam), [[FX, 0, CX], [0, FY, CY], [0, 0, 1]], atol=1e-12)
+        K = [[kitti_fake.FX, 0, kitti_fake.CX], [0, kitti_fake.FY, kitti_fake.CY], [0, 0, 1]]
+        np.testing.assert_allclose(seq.K(cam), K, atol=1e-12)
         T = seq.T_cam_cam0(cam)
         np.testing.assert_allclose(T[:3, :3], np.eye(3))
         # the camera's own centre maps to its origin, and P projects like K [T_cam_cam0]
@@ -235,10 +189,10 @@ def test_camera_geometry(fake):
         X = np.array([1.0, -2.0, 10.0, 1.0])
         np.testing.assert_allclose(seq.P[cam] @ X, seq.K(cam) @ (T @ X)[:3], atol=1e-9)
     assert seq.baseline() == pytest.approx(0.5, abs=1e-12)
-    expected = np.linalg.norm(np.subtract(CENTRES[3], CENTRES[2]))
+    expected = np.linalg.norm(np.subtract(kitti_fake.CENTRES[3], kitti_fake.CENTRES[2]))
     assert seq.baseline("colour") == pytest.approx(expected, abs=1e-12)
     # the (P2[0,3] - P3[0,3]) / fx shortcut ignores the z offsets and misses it
-    shortcut = (seq.P[2][0, 3] - seq.P[3][0, 3]) / FX
+    shortcut = (seq.P[2][0, 3] - seq.P[3][0, 3]) / kitti_fake.FX
     assert abs(shortcut - expected) > 1e-4
     with pytest.raises(ValueError, match="gray"):
         seq.baseline("left")
@@ -270,8 +224,8 @@ def test_frame_out_of_range(fake):
         seq.image(0, 4)
 
 
-def test_missing_things(tmp_path, rng):
-    root = make_dataset(tmp_path / "k", rng, colour_n=None, poses=False)
+def test_missing_things(tmp_path, rng, kitti_fake):
+    root = kitti_fake.make_dataset(tmp_path / "k", rng, colour_n=None, poses=False)
     seq = Sequence(root, 0)
     assert seq.poses is None and seq.frames_available(2) == 0
     with pytest.raises(KittiMissingError, match="image_2"):
@@ -306,8 +260,8 @@ def test_pair_with_different_counts(fake):
         Sequence(fake, 0)
 
 
-def test_images_of_different_sizes(tmp_path, rng):
-    root = make_dataset(tmp_path / "k", rng)
+def test_images_of_different_sizes(tmp_path, rng, kitti_fake):
+    root = kitti_fake.make_dataset(tmp_path / "k", rng)
     right = root / "sequences/00/image_1"
     for i in range(5):  # the right camera is a consistent 30x16, the left 32x16
         cv2.imwrite(str(right / f"{i:06d}.png"), np.zeros((16, 30), np.uint8))
@@ -324,10 +278,36 @@ def test_undecodable_image(fake):
         Sequence(fake, 0).image(2, 0)
 
 
-def test_more_images_than_listed_frames(tmp_path, rng):
-    root = make_dataset(tmp_path / "k", rng, n=5, n_listed=4)
+def test_more_images_than_listed_frames(tmp_path, rng, kitti_fake):
+    root = kitti_fake.make_dataset(tmp_path / "k", rng, n=5, n_listed=4)
     with pytest.raises(KittiFormatError, match="times.txt: lists 4 timestamps"):
         Sequence(root, 0)
+
+
+def test_fewer_poses_than_images(tmp_path, rng, kitti_fake):
+    root = kitti_fake.make_dataset(tmp_path / "k", rng, n=5)
+    poses = read_poses(root / "poses/00.txt")
+    write_poses(root / "poses/00.txt", poses[:4])
+    with pytest.raises(KittiFormatError, match="00.txt: lists 4 poses but there are images of 5 frames"):
+        Sequence(root, 0)
+
+
+def test_full_download_like_sequences(tmp_path, rng, kitti_fake):
+    """As in the official download: times/poses list exactly the frames with images; a
+    test sequence (11-21) has no pose file; a colour-only download has no image_0/1."""
+    root = kitti_fake.make_dataset(tmp_path / "k", rng, seq="00", n=6, colour_n=6, n_listed=6)
+    kitti_fake.make_dataset(root, rng, seq="11", n=4, colour_n=4, n_listed=4, poses=False)
+    seq = Sequence(root, 0)
+    assert seq.n_frames == len(seq.times) == len(seq.poses) == 6
+    np.testing.assert_allclose(seq.relative_pose(0, 5), seq.gt_pose(5), atol=1e-12)  # T_00 = I
+    test_seq = Sequence(root, 11)
+    assert test_seq.n_frames == 4 and test_seq.poses is None
+    assert test_seq.stereo_pair(3, "colour")[1].shape == (16, 32, 3)
+    colour_only = kitti_fake.make_dataset(tmp_path / "c", rng, n=0, colour_n=3, gray=False)
+    seq = Sequence(colour_only, 0)
+    assert seq.cameras == [2, 3] and seq.n_frames == 3 and seq.image_size == (32, 16)
+    with pytest.raises(KittiMissingError, match="image_0: missing folder"):
+        seq.stereo_pair(0, "gray")
 
 
 def test_calib_lacking_projection_of_present_camera(fake):

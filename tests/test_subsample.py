@@ -14,17 +14,17 @@ from dpclite.__main__ import main as cli
 from dpclite.kitti import KittiFormatError, KittiFrameError, KittiMissingError, Sequence
 from dpclite.subsample import (ProgressBar, load_resized_cache, parse_frames, parse_range, parse_size, read_manifest,
                                subsample)
-from test_kitti import make_dataset  # the tiny KITTI-layout builder (tests/ is on sys.path under pytest)
 
 W, H = 40, 24  # fake source images
 SIZE = (20, 12)  # cache size used on the fake data
 
 
 @pytest.fixture
-def fake(tmp_path, rng):
+def fake(tmp_path, rng, kitti_fake):
+    """Two tiny sequences (tests/kitti_fixtures.py): 00 with 6 gray and 4 colour frames, 03 with 5 of each."""
     root = tmp_path / "kitti"
-    make_dataset(root, rng, seq="00", n=6, colour_n=4, size=(W, H))
-    make_dataset(root, rng, seq="03", n=5, colour_n=5, size=(W, H))
+    kitti_fake.make_dataset(root, rng, seq="00", n=6, colour_n=4, size=(W, H))
+    kitti_fake.make_dataset(root, rng, seq="03", n=5, colour_n=5, size=(W, H))
     return root
 
 
@@ -165,13 +165,23 @@ def test_parsers():
 
 def test_progress_bar(fake, tmp_path):
     stream = io.StringIO()
-    subsample(fake, tmp_path / "out", sequences=["03"], size=SIZE, progress=True, stream=stream)
+    subsample(fake, tmp_path / "out", sequences=["03", "00"], size=SIZE, progress=True, stream=stream)
     text = stream.getvalue()
-    assert "sequence 03 [" in text and "#" * 30 + "] 5/5" in text and text.endswith("\n")
+    assert "sequence 03 (1/2) [" in text and "sequence 00 (2/2) [" in text
+    assert "#" * 30 + "] 5/5" in text and "#" * 30 + "] 6/6" in text and text.endswith("\n")
     bar_stream = io.StringIO()
-    bar = ProgressBar(4, "x", bar_stream, width=8)
+    bar = ProgressBar(4, "x", bar_stream, width=8, interval=3600.0)
     bar.update(2)
-    assert "[####----] 2/4" in bar_stream.getvalue()
+    assert "[####----] 2/4" in bar_stream.getvalue() and "s left" in bar_stream.getvalue()
+    drawn = bar_stream.getvalue()
+    bar.done = 2  # no growth of the bar and within the interval: no redraw
+    bar.update(0)
+    assert bar_stream.getvalue() == drawn
+    bar.interval = 0.0  # past the interval: redrawn even without growth (the time-left estimate refreshes)
+    bar.update(0)
+    assert len(bar_stream.getvalue()) > len(drawn)
+    bar.close()
+    assert "[########] 4/4" in bar_stream.getvalue() and bar_stream.getvalue().endswith("\n")
 
 
 def test_cli(fake, tmp_path, capsys, argv_guard, monkeypatch):
@@ -180,7 +190,7 @@ def test_cli(fake, tmp_path, capsys, argv_guard, monkeypatch):
               "--frames", "1:4", "--size", "20x12"])
     captured = capsys.readouterr()
     assert rc == 0, captured.err
-    assert "00: source frames 1-3 -> 3 frames" in captured.out and "sequence 03 [" in captured.err
+    assert "00: source frames 1-3 -> 3 frames" in captured.out and "sequence 03 (2/2) [" in captured.err
     assert load_resized_cache(out, 0).shape == (3, 12, 20, 3)
     rc = cli(["subsample", "--kitti", str(fake), "--out", str(out), "--sequences", "00", "--size", "20x12", "--quiet"])
     assert rc == 2 and "different subsample" in capsys.readouterr().err
