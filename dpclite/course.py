@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -30,11 +31,17 @@ def run_notebook(path: Path, out_dir: Path, timeout: int) -> tuple[bool, float, 
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
 
+    from traitlets.config import Config
+
     nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                            resources={"metadata": {"path": str(path.parent)}})
     start = time.perf_counter()
     ok, message = True, ""
+    # The kernel talks over local IPC sockets, not TCP (ipykernel warns about plain TCP);
+    # their path must be absolute, since the kernel runs in the notebook's folder.
+    sockets = tempfile.TemporaryDirectory(prefix="dpclite-kernel-")
+    config = Config({"KernelManager": {"transport": "ipc", "ip": str(Path(sockets.name) / "kernel")}})
+    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", config=config,
+                            resources={"metadata": {"path": str(path.parent)}})
     try:
         client.execute()
     except CellExecutionError as exc:
@@ -43,6 +50,8 @@ def run_notebook(path: Path, out_dir: Path, timeout: int) -> tuple[bool, float, 
     except Exception as exc:  # kernel death, timeout: report and go on with the next chapter
         ok = False
         message = f"{type(exc).__name__}: {exc}"
+    finally:
+        sockets.cleanup()
     elapsed = time.perf_counter() - start
     nbformat.write(nb, out_dir / path.name)
     return ok, elapsed, message
