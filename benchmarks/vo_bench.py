@@ -26,6 +26,7 @@ import numpy as np
 from machine_info import cpu_name
 
 from dpclite.kitti import Sequence
+from dpclite.metrics import poses_from_relative
 from dpclite.paths import kitti_excerpt_dir
 from dpclite.stereo_camera import StereoCamera
 from dpclite.vo import StereoVO, VOParams, VOResult, evaluate_vo
@@ -80,16 +81,14 @@ class OpenCVBaseline:
 
 def run_pipeline(make, images, frames, camera) -> tuple[VOResult, list[float]]:
     est = make()
-    poses, stats, ms = [np.eye(4)], [], []
-    for i, (L, R) in enumerate(images):
+    relative, stats, ms = [], [], []
+    for L, R in images:
         t0 = time.perf_counter()
         out = est.step(L, R)
         ms.append((time.perf_counter() - t0) * 1e3)
-        rel = out["relative"] if isinstance(out, dict) else out
-        if i:
-            poses.append(poses[-1] @ rel)
+        relative.append(out["relative"] if isinstance(out, dict) else out)
         stats.append(out if isinstance(out, dict) else dict(status="ok"))
-    return VOResult(np.stack(poses), stats, frames, camera), ms[1:]
+    return VOResult(poses_from_relative(relative[1:]), stats, frames, camera), ms[1:]
 
 
 

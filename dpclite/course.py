@@ -30,7 +30,6 @@ def run_notebook(path: Path, out_dir: Path, timeout: int) -> tuple[bool, float, 
     import nbformat
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
-
     from traitlets.config import Config
 
     nb = nbformat.read(path, as_version=4)

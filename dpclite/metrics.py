@@ -95,6 +95,8 @@ def poses_from_relative(relative, first: np.ndarray | None = None) -> np.ndarray
     :func:`relative_from_poses`.
     """
     rel = np.asarray(relative, dtype=np.float64)
+    if rel.size == 0:  # no motion (e.g. an empty list): just the first pose
+        rel = rel.reshape(0, 4, 4)
     if rel.ndim != 3 or rel.shape[1:] != (4, 4):
         raise ValueError(f"relative motions: expected shape [N-1, 4, 4], got {rel.shape}")
     out = np.empty((rel.shape[0] + 1, 4, 4))

@@ -76,10 +76,7 @@ class StereoCamera:
         inv_z = 1.0 / p[..., 2]
         uL = self.fx * p[..., 0] * inv_z + self.cu
         vL = self.fy * p[..., 1] * inv_z + self.cv
-        if self.bz == 0.0:
-            uR = uL - self.fx * self.b * inv_z
-        else:
-            uR = self.fx * (p[..., 0] - self.b) / (p[..., 2] - self.bz) + self.cu
+        uR = self.fx * (p[..., 0] - self.b) / (p[..., 2] - self.bz) + self.cu  # from the right centre
         return np.stack([uL, vL, uR], axis=-1)
 
     def triangulate(self, y: np.ndarray) -> np.ndarray:

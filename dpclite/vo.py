@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from dpclite.lie import se3_exp, se3_inv, so3_wedge
+from dpclite.metrics import poses_from_relative
 from dpclite.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
 from dpclite.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
 
@@ -368,17 +369,15 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
         return VOResult(z["poses"], stats, (a, b), camera, from_cache=True)
     cam = StereoCamera.from_sequence(seq, camera)
     vo = StereoVO(cam, params)
-    poses, stats = [np.eye(4)], []
+    stats = []
     for i in range(a, b):
         left, right = seq.stereo_pair(i, camera, gray=True)
         s = vo.step(left, right)
-        if i > a:
-            poses.append(poses[-1] @ s["relative"])
         stats.append(s)
         if progress and ((i - a) % 10 == 0 or i == b - 1):
             print(f"vo {seq.seq_id} {camera}: frame {i + 1 - a}/{b - a}, inliers {s['inliers']}, {s['status']}",
                   file=sys.stderr, flush=True)
-    res = VOResult(np.stack(poses), stats, (a, b), camera)
+    res = VOResult(poses_from_relative([s["relative"] for s in stats[1:]]), stats, (a, b), camera)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         js = [dict(s, relative=np.asarray(s["relative"]).tolist(), cost=None if not np.isfinite(s["cost"]) else s["cost"])

@@ -329,5 +329,6 @@ def test_poses_from_relative_and_back(drive):
     start = pose(ry(0.1), [1.0, 2.0, 3.0])
     np.testing.assert_allclose(metrics.poses_from_relative(np.array([step]), first=start)[1], start @ step)
     assert metrics.poses_from_relative(np.zeros((0, 4, 4))).shape == (1, 4, 4)
+    np.testing.assert_array_equal(metrics.poses_from_relative([]), np.eye(4)[None])  # a one-frame VO run
     with pytest.raises(ValueError, match="relative motions"):
         metrics.poses_from_relative(est[:, :3, :])
