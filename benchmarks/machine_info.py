@@ -1,4 +1,4 @@
-"""What every benchmark prints first: the machine it ran on (CONVENTIONS.md, "Performance claims")."""
+"""What every benchmark prints first: the machine it ran on (medians and side-by-side ratios, with the machine)."""
 
 from __future__ import annotations
 

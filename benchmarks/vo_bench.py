@@ -29,7 +29,8 @@ from dpclite.kitti import Sequence
 from dpclite.metrics import poses_from_relative
 from dpclite.paths import kitti_excerpt_dir
 from dpclite.stereo_camera import StereoCamera
-from dpclite.vo import StereoVO, VOParams, VOResult, evaluate_vo
+from dpclite.evaluate import evaluate_vo
+from dpclite.vo import StereoVO, VOParams, VOResult
 
 LIBVISO2 = dict(trans_pct=1.21, rot_deg=0.056, drift_pct=1.05, ms=21.0)  # issue 5, 06 frames 0-50
 OPENCV_ISSUE = dict(trans_pct=1.44, rot_deg=0.044, drift_pct=1.31, ms=57.0)  # issue 5's plain OpenCV numbers

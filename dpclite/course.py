@@ -71,8 +71,14 @@ def main(args: argparse.Namespace) -> int:
         os.environ["DPCLITE_SCALE"] = args.scale  # inherited by each kernel
     args.out.mkdir(parents=True, exist_ok=True)
     paths = notebook_paths()
-    if args.only:
-        paths = [p for p in paths if p.name[:2] in set(args.only)]
+    if args.only is not None:
+        known = {p.name[:2]: p for p in paths}
+        wanted = [n.zfill(2) for n in args.only]
+        unknown = [n for n in wanted if n not in known]
+        if unknown or not wanted:
+            raise ValueError(f"--only {' '.join(args.only)}: no chapter {', '.join(unknown) or '(none given)'}; "
+                             f"the chapters are {' '.join(known)}")
+        paths = [p for p in paths if p.name[:2] in set(wanted)]
     failures = 0
     total = time.perf_counter()
     for path in paths:

@@ -1,4 +1,4 @@
-"""Where the course keeps its data, and the one scale knob (CONVENTIONS.md, "Notebooks").
+"""Where the course keeps its data, and the one scale knob (the scale knob: README, "The scale knob").
 
 Nothing here hard-codes a user's folder: everything resolves from the repository's
 ``data/`` folder or from environment variables.

@@ -1,4 +1,4 @@
-"""One shared plot style for every chapter (CONVENTIONS.md: "one shared style")."""
+"""One shared plot style for every chapter (every plot cell of the course uses it)."""
 
 from __future__ import annotations
 

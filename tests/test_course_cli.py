@@ -1,4 +1,4 @@
-"""The course runner and the command-line dispatcher (issue: course foundation)."""
+"""The course runner, the scale knob and the data folders."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import nbformat
 import pytest
 
 from dpclite import paths
-from dpclite.__main__ import SUBCOMMANDS, build_parser
 from dpclite.course import notebook_paths, run_notebook
 
 
@@ -32,21 +31,6 @@ def test_kitti_root_names_a_bad_path(monkeypatch, tmp_path):
 def test_data_dir_follows_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "d"))
     assert paths.data_dir() == tmp_path / "d" and (tmp_path / "d").is_dir()
-
-
-def test_every_subcommand_module_exists_and_has_its_entry_points():
-    import importlib
-
-    for name, (module_name, _) in SUBCOMMANDS.items():
-        module = importlib.import_module(module_name)
-        assert callable(module.add_arguments) and callable(module.main), name
-    assert {"course", "evaluate", "subsample", "simulate", "distort", "vo"} <= set(SUBCOMMANDS)
-
-
-def test_parser_lists_subcommands():
-    help_text = build_parser().format_help()
-    for name in SUBCOMMANDS:
-        assert name in help_text
 
 
 def test_course_notebooks_are_in_chapter_order_and_stored_without_outputs():

@@ -9,7 +9,7 @@ import pytest
 
 from dpclite import kitti, metrics
 from dpclite.__main__ import main
-from dpclite.evaluate import T_cam_cam0_from_calib, parse_frames
+from dpclite.evaluate import T_cam_cam0_from_calib
 
 REQUIRED_KEYS = ("m_ate_trans_m", "m_ate_rot_deg", "seg_trans_pct", "seg_rot_deg_per_m",
                  "seg_trans_pct_pooled", "seg_rot_deg_per_m_pooled", "n_segments", "rpe")
@@ -151,11 +151,3 @@ def test_errors_name_the_file(tmp_path, rng, capsys):
     assert code == 2 and "bad.txt" in err
     code, _, err = run_cli(capsys, "--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt", "--frames", "5-9")
     assert code == 2 and "--frames" in err
-
-
-def test_parse_frames():
-    assert parse_frames("10:20") == (10, 20)
-    assert parse_frames("3:") == (3, None)
-    for bad in ("", "5", "a:b", "9:3", ":4", "-1:3"):
-        with pytest.raises(ValueError):
-            parse_frames(bad)

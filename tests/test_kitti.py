@@ -331,7 +331,7 @@ def test_excerpt_sequence_06(kitti_excerpt):
     assert seq.stereo_pair(9, "colour")[0].shape == (370, 1226, 3)
     with pytest.raises(KittiFrameError, match="image_2"):
         seq.image(10, 2)
-    # the baseline from camera centres agrees with CONVENTIONS.md's b = -P1[0,3] / P1[0,0]
+    # the baseline from camera centres agrees with the textbook b = -P1[0,3] / P1[0,0] (notebooks/00_notation.md)
     P1 = seq.P[1]
     assert seq.baseline("gray") == pytest.approx(-P1[0, 3] / P1[0, 0], abs=1e-12)
     assert 0.53 < seq.baseline("gray") < 0.545

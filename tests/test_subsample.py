@@ -136,7 +136,7 @@ def test_input_errors(fake, tmp_path):
     out = tmp_path / "out"
     with pytest.raises(KittiMissingError, match="sequences present: 00, 03"):
         subsample(fake, out, sequences=["07"], size=SIZE)
-    with pytest.raises(KittiFrameError, match="beyond the images present.*000000-000005"):
+    with pytest.raises(KittiFrameError, match="beyond the 6 frames.*000000-000005"):
         subsample(fake, out, sequences=["00"], frames=(2, 7), size=SIZE)
     with pytest.raises(KittiFrameError, match="--gray"):  # colour images end at frame 3
         subsample(fake, out, sequences=["00"], frames=(4, 6), size=SIZE)
@@ -153,9 +153,10 @@ def test_bad_size(text):
 
 def test_parsers():
     assert parse_size("400x120") == (400, 120) and parse_size("64X32") == (64, 32)
-    assert parse_range("3:10") == (3, 10) and parse_range("5:") == (5, None) and parse_range(":4") == (0, 4)
-    for bad in ("5:2", "3:3", "-1:4", "abc", "7"):
-        with pytest.raises(ValueError, match="frame range"):
+    assert parse_range("3:10") == (3, 10) and parse_range("5:") == (5, None) and parse_range(":4") == (None, 4)
+    assert parse_range("-10:") == (-10, None)  # Python slice semantics: the last 10 frames
+    for bad in ("5:2", "3:3", "abc", "7", "1:2:3"):
+        with pytest.raises(ValueError, match="--frames"):
             parse_range(bad)
     assert parse_frames(None) is None and parse_frames(["1:3"]) == (1, 3)
     assert parse_frames(["6=0:5", "01=2:"]) == {"06": (0, 5), "01": (2, None)}

@@ -13,7 +13,8 @@ import pytest
 from dpclite.kitti import Sequence, read_poses, write_calib, write_poses, write_times
 from dpclite.lie import se3_exp, se3_inv, se3_log
 from dpclite.stereo_camera import StereoCamera, transform_points
-from dpclite.vo import StereoVO, VOResult, estimate_motion, evaluate_vo, gauss_newton, ransac, run_vo
+from dpclite.evaluate import evaluate_vo
+from dpclite.vo import StereoVO, VOResult, estimate_motion, gauss_newton, ransac, run_vo
 
 CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
 XI_TRUE = np.array([0.05, -0.02, -1.1, 0.004, -0.012, 0.003])  # T_t+1,t: about 1.1 m forward

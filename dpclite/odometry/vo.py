@@ -12,7 +12,9 @@ of libviso2:
 3. 3-point RANSAC: each hypothesis is a few Gauss-Newton steps on 3 random matches,
    all hypotheses solved and scored at once (vectorised);
 4. Gauss-Newton on all inliers (eq. 28) with the analytic Jacobian of ``g`` under a LEFT
-   perturbation ``T <- exp(delta^) T`` (chapter 1, eq. 8), weighted by ``Sigma_y^-1``.
+   perturbation ``T <- exp(delta^) T`` (chapter 1, eq. 8), weighted by ``Sigma_y^-1``;
+5. the covariance of each estimate: the inverse Gauss-Newton Hessian of the final solve,
+   scaled by the measured residual variance (:func:`motion_covariance`).
 
 Failure is a normal outcome: a blank/black/saturated frame, too few matches or too few
 inliers flag the frame, which is bridged at constant velocity; the run goes on.
@@ -24,7 +26,6 @@ CLI: ``python -m dpclite vo --data ROOT --sequence NN [--camera gray|colour]
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
@@ -33,13 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dpclite.lie import se3_exp, se3_inv, so3_wedge
-from dpclite.metrics import poses_from_relative
-from dpclite.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
-from dpclite.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
+from dpclite.geometry.lie import se3_adjoint, se3_exp, se3_inv, so3_wedge
+from dpclite.geometry.trajectory import poses_from_relative, resolve_frames
+from dpclite.odometry.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
+from dpclite.odometry.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
 
-CACHE_VERSION = 2  # part of the cache key: bump it when the estimator's output changes (2: colour pair
-# modelled with the y and z offsets of its camera centres)
+CACHE_VERSION = 3  # part of the cache key: bump it when the estimator's output changes (2: colour pair
+# modelled with the y and z offsets of its camera centres; 3: per-frame covariance)
 
 
 @dataclass(frozen=True)
@@ -147,6 +148,50 @@ def gauss_newton(cam: StereoCamera, p: np.ndarray, y: np.ndarray, T0: np.ndarray
     return T, float(np.sum(e * e * w[:, None]))
 
 
+def motion_covariance(cam: StereoCamera, T: np.ndarray, p: np.ndarray, y: np.ndarray,
+                      sigma_px: float | np.ndarray = 1.0) -> tuple[np.ndarray, float]:
+    """Covariance of the eq. 28 estimate ``T`` (``T_t+1,t``) from the matches it was solved on.
+
+    Left perturbation ``T = exp(delta^) That``, ``delta = [rho; phi]`` (the solve's): the
+    inverse Gauss-Newton Hessian ``s^2 (sum_l G_l^T Sigma_l^-1 G_l)^-1``, scaled by the
+    measured variance factor ``s^2 = sum_l e_l^T Sigma_l^-1 e_l / (3N - 6)`` (3 residuals
+    per match, 6 unknowns; eq. 27 with ``Sigma_l = sigma_l^2 I``), so only the relative
+    weights of ``sigma_px`` matter. Returns ``(cov [6, 6], s^2)``; NaN when ``3N <= 6`` or
+    the Hessian is singular. Only the forward errors of eq. 26 enter (also with
+    ``VOParams.symmetric``, whose reverse errors reuse the same measurements).
+    """
+    n = len(p)
+    dof = 3 * n - 6
+    nan = np.full((6, 6), np.nan)
+    if dof <= 0:
+        return nan, float("nan")
+    w = np.broadcast_to(1.0 / np.asarray(sigma_px, dtype=np.float64) ** 2, (n,))
+    q = transform_points(T, p)
+    e = y - cam.project(q)
+    G = reprojection_jacobian(cam, q)
+    A = np.einsum("nki,nkj,n->ij", G, G, w)
+    s2 = float(np.einsum("nk,nk,n->", e, e, w)) / dof
+    try:
+        cov = s2 * np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        return nan, s2
+    if not np.all(np.isfinite(cov)):
+        return nan, s2
+    return 0.5 * (cov + cov.T), s2
+
+
+def relative_covariance(relative: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Move the covariance of ``T_t+1,t = exp(delta^) That`` onto ``relative = M T_t+1,t^-1``
+    (``T_{i-1,i}``; ``M`` is known, identity unless frames were bridged).
+
+    ``relative = M That^-1 exp(-delta^) = exp((-Ad(relative) delta)^) relative_hat`` (the
+    adjoint identity of chapter 1), so the left-perturbation covariance of ``relative`` is
+    ``Ad(relative) cov Ad(relative)^T``.
+    """
+    Ad = se3_adjoint(np.asarray(relative, dtype=np.float64))
+    return Ad @ cov @ Ad.T
+
+
 def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator, T0: np.ndarray | None = None,
            hypotheses: int = 100, gn_steps: int = 4, inlier_px: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """3-point RANSAC on stereo reprojection error; returns ``(T_best, inlier_mask)``.
@@ -181,21 +226,36 @@ def _distinct_triplets(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
         a[bad] = rng.integers(0, n, size=(int(bad.sum()), 3))
 
 
-def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator,
-                    params: VOParams = VOParams(), T0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """RANSAC then Gauss-Newton on the inliers: ``(T_t+1,t, inlier_mask, cost)`` (eqs. 26-28)."""
-    T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px)
-    cost = np.inf
-    sigma = np.full(len(p), params.sigma_px)
+def match_sigmas(cam: StereoCamera, y: np.ndarray, params: VOParams = VOParams()) -> np.ndarray:
+    """Per-match image noise ``sigma_l`` (px) that ``estimate_motion`` assumes (eq. 27):
+    ``sigma_px``, grown with the distance from the principal point when ``centre_weighting``."""
+    sigma = np.full(len(y), params.sigma_px, dtype=np.float64)
     if params.centre_weighting:  # sigma^2 grows with the distance from the principal point (VOParams)
         sigma = sigma * np.sqrt(np.abs(y[:, 0] - cam.cu) / cam.cu + 0.05)
+    return sigma
+
+
+def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator,
+                    params: VOParams = VOParams(), T0: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """RANSAC then Gauss-Newton on the inliers (eqs. 26-28).
+
+    Returns ``(T_t+1,t, inlier_mask, cost, cov)``: ``cost`` and ``cov``
+    (:func:`motion_covariance`, left perturbation of ``T_t+1,t``) belong to the final solve,
+    on the inliers it was solved on (the returned mask is re-selected after it).
+    """
+    T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px)
+    cost = np.inf
+    cov = np.full((6, 6), np.nan)
+    sigma = match_sigmas(cam, y, params)
     for _ in range(params.gn_rounds):
         if inl.sum() < 3:
             break
         T, cost = gauss_newton(cam, p[inl], y[inl], T, params.gn_steps, sigma[inl], symmetric=params.symmetric)
+        cov, _ = motion_covariance(cam, T, p[inl], y[inl], sigma[inl])
         e = stereo_residuals(cam, T, p, y)
         inl = np.einsum("nk,nk->n", e, e) < params.inlier_px**2
-    return T, inl, cost
+    return T, inl, cost, cov
 
 
 # --------------------------------------------------------------------------- estimator
@@ -212,8 +272,16 @@ class StereoVO:
 
     Each call returns a stats dict: ``relative`` (``T_{i-1,i}``, the pose of frame i in
     frame i-1, the convention of ``Sequence.relative_pose``), ``inliers``, ``matches``,
-    ``cost`` (final eq. 28 cost over the inliers), ``status`` ("first", "ok", or
-    "bridged: <reason>") and ``ms`` (processing time, images already decoded).
+    ``cost`` (final eq. 28 cost over the inliers), ``covariance`` (6x6, see below),
+    ``status`` ("first", "ok", or "bridged: <reason>") and ``ms`` (processing time, images
+    already decoded).
+
+    ``covariance`` is that of ``relative = exp(eps^) relative_hat``, ``eps = [rho; phi]``
+    (left perturbation, :func:`motion_covariance` moved by :func:`relative_covariance`).
+    It is all NaN for the first frame and for bridged frames (nothing was measured). The
+    frame that ends a bridge measures the motion across the whole bridge from the last
+    reference; its covariance is that measurement's, i.e. it does not include the
+    unknown error of the constant-velocity split over the bridged frames.
     """
 
     def __init__(self, cam: StereoCamera, params: VOParams = VOParams()):
@@ -227,7 +295,8 @@ class StereoVO:
     def step(self, left: np.ndarray, right: np.ndarray) -> dict:
         t0 = time.perf_counter()
         fp = self.params.features
-        out = dict(relative=np.eye(4), inliers=0, matches=0, cost=float("nan"), status="ok")
+        out = dict(relative=np.eye(4), inliers=0, matches=0, cost=float("nan"), covariance=np.full((6, 6), np.nan),
+                   status="ok")
         first = self.n_frames == 0
         self.n_frames += 1
         bad = image_is_degenerate(left) or image_is_degenerate(right)
@@ -258,7 +327,8 @@ class StereoVO:
         out["matches"] = int(len(idx))
         T_cur_ref = None
         if len(idx) >= self.params.min_matches:
-            T, inl, cost = estimate_motion(self.cam, p_ref[idx], cur.measurements(), self.rng, self.params, T_pred)
+            T, inl, cost, cov = estimate_motion(self.cam, p_ref[idx], cur.measurements(), self.rng, self.params,
+                                                T_pred)
             out["inliers"], out["cost"] = int(inl.sum()), float(cost)
             if inl.sum() >= self.params.min_inliers and np.all(np.isfinite(T)):
                 T_cur_ref = T
@@ -275,6 +345,7 @@ class StereoVO:
         # velocity, T_{ref,i-1} = velocity^-(k-1), so T_{i-1,i} = velocity^(k-1) T_{ref,i}
         # (k = 1 in the normal case)
         out["relative"] = np.linalg.matrix_power(self.velocity, ref.k - 1) @ se3_inv(T_cur_ref)
+        out["covariance"] = relative_covariance(out["relative"], cov)
         if ref.k == 1:
             self.velocity = T_cur_ref
         self.ref = _Reference(left, right, new_features(left, right, fp, existing=cur), 1)
@@ -307,6 +378,13 @@ class VOResult:
         """``[N, 4, 4]`` per-frame ``T_{i-1,i}`` (identity for the first frame)."""
         return np.stack([s["relative"] for s in self.stats])
 
+    @property
+    def covariances(self) -> np.ndarray:
+        """``[N, 6, 6]`` covariance of each ``T_{i-1,i}`` (left perturbation, ``[rho; phi]``);
+        all NaN for the first and the bridged frames (``StereoVO``)."""
+        return np.stack([np.asarray(s.get("covariance", np.full((6, 6), np.nan)), dtype=np.float64)
+                         for s in self.stats])
+
     def summary(self) -> dict:
         ms = np.array([s["ms"] for s in self.stats[1:]]) if len(self.stats) > 1 else np.zeros(1)
         inl = np.array([s["inliers"] for s in self.stats[1:]]) if len(self.stats) > 1 else np.zeros(1)
@@ -318,28 +396,40 @@ class VOResult:
         for i, s in enumerate(self.stats):
             per_frame.append(dict(frame=self.frames[0] + i, status=s["status"], inliers=s["inliers"],
                                   matches=s["matches"], cost=None if not np.isfinite(s["cost"]) else s["cost"],
-                                  ms=s["ms"], relative=np.asarray(s["relative"])[:3].ravel().tolist()))
+                                  ms=s["ms"], relative=np.asarray(s["relative"])[:3].ravel().tolist(),
+                                  covariance=_covariance_json(s.get("covariance"))))
         return dict(summary=self.summary(), frames=per_frame)
 
 
-def parse_frames(text: str | None) -> tuple[int, int | None] | None:
-    """``"a:b"`` -> ``(a, b)`` (b exclusive, either may be empty); None stays None."""
-    if text is None:
+def _covariance_json(cov) -> list[float] | None:
+    """36 numbers (row-major 6x6), or None where the frame has no covariance (NaN)."""
+    if cov is None:
         return None
-    parts = text.split(":")
-    if len(parts) != 2:
-        raise ValueError(f"--frames must look like a:b (b exclusive), got {text!r}")
-    a = int(parts[0]) if parts[0] else 0
-    b = int(parts[1]) if parts[1] else None
-    return a, b
+    cov = np.asarray(cov, dtype=np.float64)
+    return cov.ravel().tolist() if np.all(np.isfinite(cov)) else None
+
+
+def _covariance_from_json(value) -> np.ndarray:
+    return np.full((6, 6), np.nan) if value is None else np.asarray(value, dtype=np.float64).reshape(6, 6)
+
+
+def cache_key(seq, frames: tuple[int, int], camera: str, params: VOParams) -> str:
+    """The content fingerprint of a run (``dpclite.cache``): the bytes of the stereo images of
+    ``frames`` and of ``calib.txt``, the camera, the parameters and ``CACHE_VERSION``. A dataset
+    rebuilt in place gets a new key; a copied one keeps its key."""
+    from dpclite.cache import fingerprint
+    from dpclite.odometry.stereo_camera import camera_indices
+
+    cams = camera_indices(camera)
+    files = [seq.path / "calib.txt"] + [seq.image_path(i, c) for i in range(*frames) for c in cams]
+    return fingerprint(dict(kind="vo", camera=camera, n_frames=frames[1] - frames[0], params=params.to_dict(),
+                            version=CACHE_VERSION), files=files)
 
 
 def _cache_path(seq, frames: tuple[int, int], camera: str, params: VOParams) -> Path:
     from dpclite.paths import data_dir
 
-    key = json.dumps(dict(root=str(Path(seq.root).resolve()), seq=seq.seq_id, camera=camera, frames=list(frames),
-                          params=params.to_dict(), version=CACHE_VERSION), sort_keys=True)
-    h = hashlib.sha1(key.encode()).hexdigest()[:16]
+    h = cache_key(seq, frames, camera, params)[:16]
     return data_dir() / "cache" / "vo" / f"{seq.seq_id}_{camera}_{frames[0]}-{frames[1]}_{h}.npz"
 
 
@@ -347,18 +437,17 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
            cache: bool = False, progress: bool = False) -> VOResult:
     """Run ``StereoVO`` over ``frames = (a, b)`` (b exclusive) of a ``dpclite.kitti.Sequence``.
 
-    With ``cache=True`` the result is stored under ``data/cache/vo/`` keyed by the dataset
-    path, sequence, camera, frames and parameters, and read back on the next call.
+    ``frames``: Python slice semantics (``dpclite.cli.parse_frames``); None for all frames.
+    With ``cache=True`` the result is stored under ``data/cache/vo/`` keyed on the content
+    of the images and calibration it reads and on the parameters (:func:`cache_key`), and
+    read back on the next call.
     """
     if not hasattr(seq, "stereo_pair"):
         raise TypeError(f"run_vo needs a dpclite.kitti.Sequence, got {type(seq).__name__}")
-    from dpclite.stereo_camera import camera_indices
+    from dpclite.odometry.stereo_camera import camera_indices
 
     n = seq.frames_available(camera_indices(camera)[0])
-    a, b = (0, None) if frames is None else frames
-    b = n if b is None else int(b)
-    if not 0 <= a < b <= n:
-        raise ValueError(f"frames {a}:{b} are not a non-empty range of the {n} {camera} frames of {seq.path}")
+    a, b = resolve_frames(frames, n, f"the {camera} images of {seq.path}")
     path = _cache_path(seq, (a, b), camera, params) if cache else None
     if path is not None and path.exists():
         z = np.load(path, allow_pickle=False)
@@ -366,6 +455,7 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
         for s in stats:
             s["relative"] = np.asarray(s["relative"])
             s["cost"] = float("nan") if s["cost"] is None else s["cost"]
+            s["covariance"] = _covariance_from_json(s.get("covariance"))
         return VOResult(z["poses"], stats, (a, b), camera, from_cache=True)
     cam = StereoCamera.from_sequence(seq, camera)
     vo = StereoVO(cam, params)
@@ -380,8 +470,8 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
     res = VOResult(poses_from_relative([s["relative"] for s in stats[1:]]), stats, (a, b), camera)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        js = [dict(s, relative=np.asarray(s["relative"]).tolist(), cost=None if not np.isfinite(s["cost"]) else s["cost"])
-              for s in stats]
+        js = [dict(s, relative=np.asarray(s["relative"]).tolist(), cost=None if not np.isfinite(s["cost"]) else s["cost"],
+                   covariance=_covariance_json(s["covariance"])) for s in stats]
         tmp = path.with_suffix(".tmp.npz")
         np.savez(tmp, poses=res.poses, stats=json.dumps(js))
         tmp.replace(path)
@@ -390,24 +480,23 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
 
 # --------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from dpclite.cli import frames_argument
+
     parser.add_argument("--data", required=True, help="KITTI odometry root (holds sequences/ and poses/)")
     parser.add_argument("--sequence", required=True, help="sequence id, e.g. 06")
     parser.add_argument("--camera", default="gray", choices=["gray", "colour"], help="stereo pair: gray 0/1 or colour 2/3")
-    parser.add_argument("--frames", default=None, help="a:b, b exclusive (default: all frames present)")
+    parser.add_argument("--frames", default=None, type=frames_argument,
+                        help="a:b, Python slice: frames a..b-1 (default: all frames present)")
     parser.add_argument("--out", required=True, help="estimated poses of the left camera, KITTI format")
     parser.add_argument("--stats", default=None, help="per-frame statistics as JSON")
     parser.add_argument("--no-cache", action="store_true", help="do not read or write data/cache/vo/")
 
 
 def main(args: argparse.Namespace) -> int:
-    from dpclite.kitti import Sequence, write_poses
+    from dpclite.datasets.kitti import Sequence, write_poses
 
-    try:
-        seq = Sequence(args.data, args.sequence)
-        res = run_vo(seq, parse_frames(args.frames), args.camera, cache=not args.no_cache, progress=True)
-    except (ValueError, FileNotFoundError) as err:
-        print(f"vo: {err}", file=sys.stderr)
-        return 2
+    seq = Sequence(args.data, args.sequence)
+    res = run_vo(seq, args.frames, args.camera, cache=not args.no_cache, progress=True)
     if res.from_cache:
         print(f"vo: read from the cache under data/cache/vo/ (pass --no-cache to recompute)", file=sys.stderr)
     write_poses(args.out, res.poses)
@@ -417,26 +506,3 @@ def main(args: argparse.Namespace) -> int:
     print(f"wrote {len(res.poses)} poses to {args.out}; flagged {summary['n_flagged']} frame(s); "
           f"median {summary['median_ms']:.1f} ms/frame", file=sys.stderr)
     return 0
-
-
-def evaluate_vo(result: VOResult, seq) -> dict:
-    """The issue's accuracy numbers of a run against the sequence's ground truth (``dpclite.metrics``).
-
-    ``trans_pct``/``rot_deg``: mean per-pair (consecutive frames) translation error in %
-    of the true step and rotation error in degrees; ``drift_pct``: end-point position
-    error in % of the distance travelled (``distance_m``). Colour runs are compared with
-    the ground truth moved into camera 2.
-    """
-    from dpclite.metrics import absolute_errors, conjugate_into_camera, relative_pose_errors, select_frames
-    from dpclite.metrics import trajectory_distances
-
-    if seq.poses is None:
-        raise ValueError(f"evaluate_vo: sequence {seq.seq_id} at {seq.root} has no ground-truth poses")
-    gt = select_frames(seq.poses, *result.frames)
-    if result.camera in ("colour", "color"):
-        gt = conjugate_into_camera(gt, seq.T_cam_cam0(2))
-    rpe = relative_pose_errors(result.poses, gt, gaps=(1,))[1]
-    end_m = float(absolute_errors(result.poses, gt)[0][-1])
-    dist = float(trajectory_distances(gt)[-1])
-    return dict(trans_pct=rpe["trans_pct"], rot_deg=rpe["rot_deg"], drift_pct=100.0 * end_m / dist,
-                distance_m=dist, end_error_m=end_m, n_flagged=result.n_flagged)

@@ -35,9 +35,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dpclite import kitti, paths
-from dpclite.sim_render import Camera, Scene, make_textures, render
-from dpclite.sim_world import (CAMERA_HEIGHT, add_markers, drive, populate, random_route, replay, resample_path,
+from dpclite import paths
+from dpclite.datasets import kitti
+from dpclite.datasets.sim_render import Camera, Scene, make_textures, render
+from dpclite.datasets.sim_world import (CAMERA_HEIGHT, add_markers, drive, populate, random_route, replay, resample_path,
                                road_grid, route_path, terrain)
 
 #: Bump when the generator changes what it writes (invalidates cached datasets).
@@ -85,6 +86,8 @@ class SimParams:
             raise ValueError(f"resolution must be one of {sorted(RESOLUTIONS)}, got {self.resolution!r}")
         if self.n_sequences < 1 or self.n_frames < 2:
             raise ValueError(f"need n_sequences >= 1 and n_frames >= 2, got {self.n_sequences}, {self.n_frames}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if not 0 < self.v_max <= 15:
             raise ValueError(f"v_max must be in (0, 15] m/s (KITTI-like speeds), got {self.v_max}")
         for name in ("noise_sigma", "blur_sigma", "exposure_sigma"):
@@ -333,10 +336,14 @@ def dataset_name(scale: str | None, p: SimParams) -> str:
 def manifest_for(p: SimParams) -> dict:
     P_true, size = true_projections(p.resolution)
     P_written = written_projections(P_true, p)
-    return {"sim_version": SIM_VERSION, "params": p.to_json(),
-            "image_size": list(size),
-            "true_calib": {f"P{k}": P_true[k].tolist() for k in range(4)},
-            "written_calib": {f"P{k}": P_written[k].tolist() for k in range(4)}}
+    from dpclite.cache import fingerprint
+
+    wanted = {"sim_version": SIM_VERSION, "params": p.to_json(),
+              "image_size": list(size),
+              "true_calib": {f"P{k}": P_true[k].tolist() for k in range(4)},
+              "written_calib": {f"P{k}": P_written[k].tolist() for k in range(4)}}
+    # a synthetic dataset is a pure function of its parameters: its key is their fingerprint
+    return {**wanted, "fingerprint": fingerprint(wanted)}
 
 
 def synthetic_dataset(scale: str | None = None, *, name: str | None = None, root: str | Path | None = None,
@@ -433,6 +440,12 @@ def load_manifest(root: str | Path) -> dict:
 
 
 # ----------------------------------------------------------------------------- CLI
+CLI_FLAGS = {"n_sequences": "--sequences", "n_frames": "--frames", "noise_sigma": "--noise", "blur_sigma": "--blur",
+             "exposure_sigma": "--exposure", "calib_baseline_scale": "--calib-baseline-scale",
+             "calib_focal_scale": "--calib-focal-scale", "calib_principal_offset": "--calib-principal-offset",
+             "replay": "--replay", "seed": "--seed", "resolution": "--resolution"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = SimParams()
     parser.add_argument("--scale", choices=paths.SCALES, default=None, help="budget (default: $DPCLITE_SCALE or small)")
@@ -465,7 +478,13 @@ def main(args: argparse.Namespace) -> int:
     if "replay" in params:
         params["replay"] = tuple(params["replay"])
     t0 = time.perf_counter()
-    root = synthetic_dataset(args.scale, name=args.name, root=args.out, force=args.force, progress=True, **params)
+    try:
+        root = synthetic_dataset(args.scale, name=args.name, root=args.out, force=args.force, progress=True, **params)
+    except ValueError as err:  # name the command-line flags, not the SimParams fields
+        message = str(err)
+        for field_name, flag in CLI_FLAGS.items():
+            message = message.replace(field_name, flag)
+        raise ValueError(message) from None
     manifest = load_manifest(root)
     for seq, info in manifest["sequences"].items():
         print(f"{seq}: {info['n_frames']} frames, {info['length_m']:.0f} m")

@@ -10,7 +10,7 @@ A dataset root looks like the official download::
     ROOT/sequences/NN/times.txt                one timestamp (s) per frame
     ROOT/poses/NN.txt                          one pose T_0i per frame (12 numbers, row-major 3x4)
 
-Notation (CONVENTIONS.md): ``T_ab`` maps points in frame b into frame a; line i of
+Notation (``notebooks/00_notation.md``): ``T_ab`` maps points in frame b into frame a; line i of
 ``poses/NN.txt`` is ``T_0i``, the pose of camera 0 at frame i in camera 0 at frame 0, and
 the relative motion is ``T_ij = T_0i^-1 T_0j``.
 

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dpclite import kitti, metrics
+from dpclite.datasets import kitti
+from dpclite.cli import frames_argument, parse_frames  # noqa: F401  (parse_frames: importable here too)
+from dpclite.evaluation import metrics
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,26 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calib", type=Path, help="calib.txt of the sequence (needed for --camera other than 0)")
     parser.add_argument("--camera", type=int, default=0, choices=(0, 1, 2, 3),
                         help="camera the estimate is of (default 0); the ground truth is moved into it")
-    parser.add_argument("--frames", help="the estimate covers ground-truth frames a..b-1 ('a:b', Python slice; "
+    parser.add_argument("--frames", type=frames_argument, help="the estimate covers ground-truth frames a..b-1 ('a:b', Python slice; "
                                          "'a:' to the end); the ground truth is re-based at frame a")
     parser.add_argument("--gaps", type=int, nargs="+", default=list(metrics.DEFAULT_GAPS),
                         help="frame gaps of the relative pose errors (default: 1 4)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
-
-
-def parse_frames(text: str) -> tuple[int, int | None]:
-    """``'a:b'`` -> ``(a, b)``; ``'a:'`` -> ``(a, None)``. Raises ValueError on anything else."""
-    parts = text.split(":")
-    try:
-        if len(parts) != 2 or not parts[0].strip():
-            raise ValueError
-        a = int(parts[0])
-        b = int(parts[1]) if parts[1].strip() else None
-    except ValueError:
-        raise ValueError(f"--frames {text!r}: expected 'a:b' (frames a..b-1) or 'a:'") from None
-    if a < 0 or (b is not None and b <= a):
-        raise ValueError(f"--frames {text!r}: need 0 <= a < b")
-    return a, b
 
 
 def T_cam_cam0_from_calib(calib: dict, cam: int, source: str = "calib") -> np.ndarray:
@@ -108,7 +95,7 @@ def run(args: argparse.Namespace) -> dict:
     """Read the files named in ``args`` and return the metrics dict (errors name the file)."""
     gt = kitti.read_poses(args.gt)
     est = kitti.read_poses(args.est)
-    frames = parse_frames(args.frames) if args.frames else None
+    frames = args.frames
     T = None
     if args.camera != 0:
         if args.calib is None:
@@ -120,18 +107,33 @@ def run(args: argparse.Namespace) -> dict:
     except ValueError as exc:
         raise ValueError(f"--est {args.est} vs --gt {args.gt}: {exc}") from None
     res["camera"] = args.camera
-    res["frames"] = None if frames is None else [frames[0], frames[0] + res["n_frames"]]
     return res
 
 
 def main(args: argparse.Namespace) -> int:
-    try:
-        res = run(args)
-    except (OSError, ValueError) as exc:
-        print(f"evaluate: error: {exc}", file=sys.stderr)
-        return 2
+    res = run(args)  # bad input raises; python -m dpclite prints one line and exits 2
     if args.json:
         print(json.dumps(json_ready(res), indent=2, allow_nan=False))
     else:
         print(format_table(res))
     return 0
+
+
+def evaluate_vo(result: VOResult, seq) -> dict:
+    """Per-pair and drift accuracy of a VO run (``dpclite.odometry.vo.VOResult``) against the sequence's ground truth.
+
+    ``trans_pct``/``rot_deg``: mean per-pair (consecutive frames) translation error in %
+    of the true step and rotation error in degrees; ``drift_pct``: end-point position
+    error in % of the distance travelled (``distance_m``). Colour runs are compared with
+    the ground truth moved into camera 2.
+    """
+    if seq.poses is None:
+        raise ValueError(f"evaluate_vo: sequence {seq.seq_id} at {seq.root} has no ground-truth poses")
+    gt = metrics.select_frames(seq.poses, *result.frames)
+    if result.camera in ("colour", "color"):
+        gt = metrics.conjugate_into_camera(gt, seq.T_cam_cam0(2))
+    rpe = metrics.relative_pose_errors(result.poses, gt, gaps=(1,))[1]
+    end_m = float(metrics.absolute_errors(result.poses, gt)[0][-1])
+    dist = float(metrics.trajectory_distances(gt)[-1])
+    return dict(trans_pct=rpe["trans_pct"], rot_deg=rpe["rot_deg"], drift_pct=100.0 * end_m / dist,
+                distance_m=dist, end_error_m=end_m, n_flagged=result.n_flagged)

@@ -1,6 +1,6 @@
 """SO(3) and SE(3): wedge/vee, exp/log, left Jacobians, adjoint (chapter 1, notebook 01).
 
-Notation follows CONVENTIONS.md (Barfoot's "State Estimation for Robotics", used by the
+Notation follows ``notebooks/00_notation.md`` (Barfoot's "State Estimation for Robotics", used by the
 paper): tangent vectors are ``xi = [rho; phi]`` (translation first), ``exp(xi^) =
 [[exp(phi^), J(phi) rho], [0, 1]]`` and ``J`` is the LEFT Jacobian, so that
 ``exp((xi + d)^) ~ exp((J(xi) d)^) exp(xi^)`` (eq. 8) and, for small ``xi_1``,
@@ -12,7 +12,7 @@ float32 or float64 (integers and Python lists are read as float64), and is diffe
 under torch autograd with finite gradients at zero rotation and at pi. There is one code
 path: ``_ns(x)`` picks the numpy or torch namespace, whose function names agree.
 
-Numerics (CONVENTIONS.md, "Numerics"):
+Numerics:
 
 * Every angle-dependent coefficient is evaluated by its Taylor series below a
   dtype-aware threshold ``TAYLOR_THRESHOLD`` (rad) and by a closed form above it. The
@@ -42,8 +42,9 @@ from __future__ import annotations
 from fractions import Fraction
 from math import factorial
 
+import sys
+
 import numpy as np
-import torch
 
 __all__ = [
     "so3_wedge", "so3_vee", "so3_exp", "so3_log", "so3_left_jacobian",
@@ -68,14 +69,22 @@ ROTATION_TOL = {"float32": 1e-4, "float64": 1e-5}
 # --------------------------------------------------------------------------- backend
 
 
+def _is_tensor(x) -> bool:
+    """Whether ``x`` is a torch tensor. torch is never imported here: if the caller has not
+    imported it, ``x`` cannot be a tensor, so numpy-only work runs without loading torch."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(x, torch.Tensor)
+
+
 def _ns(x):
     """The array namespace of ``x``: ``torch`` for tensors, ``numpy`` otherwise."""
-    return torch if isinstance(x, torch.Tensor) else np
+    return sys.modules["torch"] if _is_tensor(x) else np
 
 
 def _as_float(x, name: str = "input"):
     """Return ``x`` as a float32/float64 numpy array or torch tensor."""
-    if isinstance(x, torch.Tensor):
+    if _is_tensor(x):
+        torch = sys.modules["torch"]
         if x.dtype in (torch.float32, torch.float64):
             return x
         if x.dtype.is_floating_point or x.is_complex():
@@ -90,25 +99,27 @@ def _as_float(x, name: str = "input"):
 
 
 def _dtype_name(x) -> str:
-    return "float32" if x.dtype in (np.float32, torch.float32) else "float64"
+    if _is_tensor(x):
+        return "float32" if x.dtype == sys.modules["torch"].float32 else "float64"
+    return "float32" if x.dtype == np.float32 else "float64"
 
 
 def _eye(n: int, like):
-    if isinstance(like, torch.Tensor):
-        return torch.eye(n, dtype=like.dtype, device=like.device)
+    if _is_tensor(like):
+        return sys.modules["torch"].eye(n, dtype=like.dtype, device=like.device)
     return np.eye(n, dtype=like.dtype)
 
 
 def _arange(n: int, like):
-    if isinstance(like, torch.Tensor):
-        return torch.arange(n, device=like.device)
+    if _is_tensor(like):
+        return sys.modules["torch"].arange(n, device=like.device)
     return np.arange(n)
 
 
 def _const(value, like):
     """A scalar of ``like``'s type/dtype, broadcastable against it."""
-    if isinstance(like, torch.Tensor):
-        return torch.as_tensor(value, dtype=like.dtype, device=like.device)
+    if _is_tensor(like):
+        return sys.modules["torch"].as_tensor(value, dtype=like.dtype, device=like.device)
     return np.asarray(value, dtype=like.dtype)
 
 
@@ -306,7 +317,7 @@ def so3_log(R, check: bool = True):
     diag = xp.stack([M[..., 0, 0], M[..., 1, 1], M[..., 2, 2]], axis=-1)
     k = xp.argmax(diag, axis=-1)
     onehot = (_arange(3, R) == k[..., None])
-    onehot = onehot.to(R.dtype) if xp is torch else onehot.astype(R.dtype)
+    onehot = onehot.to(R.dtype) if xp is not np else onehot.astype(R.dtype)
     col = (M @ onehot[..., None])[..., 0]
     axis = col / xp.sqrt(_sq_norm(col))[..., None]
     d = xp.sum(axis * v, axis=-1)  # = +-sin(t)
@@ -357,7 +368,7 @@ def check_rotation(R, tol: float | None = None, name: str = "R"):
     R = _as_float(R, name)
     _check_last(R, (3, 3), "check_rotation", name)
     tol = ROTATION_TOL[_dtype_name(R)] if tol is None else float(tol)
-    Rn = R.detach().cpu().numpy() if isinstance(R, torch.Tensor) else R
+    Rn = R.detach().cpu().numpy() if _is_tensor(R) else R
     Rn = Rn.astype(np.float64).reshape(-1, 3, 3)
     if Rn.shape[0] == 0:
         return R
@@ -385,7 +396,7 @@ def check_pose(T, tol: float | None = None, name: str = "T"):
     T = _as_float(T, name)
     _check_last(T, (4, 4), "check_pose", name)
     tol_ = ROTATION_TOL[_dtype_name(T)] if tol is None else float(tol)
-    Tn = T.detach().cpu().numpy() if isinstance(T, torch.Tensor) else T
+    Tn = T.detach().cpu().numpy() if _is_tensor(T) else T
     row_err = np.abs(Tn[..., 3, :].astype(np.float64) - np.array([0.0, 0.0, 0.0, 1.0]))
     if row_err.size and not (row_err.max() <= tol_):
         raise ValueError(f"{name} is not a pose: its bottom row is not [0, 0, 0, 1] "

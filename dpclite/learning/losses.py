@@ -14,7 +14,7 @@ Chapter 2 (``notebooks/02_se3_loss_jacobians.ipynb``) derives and checks everyth
 - :func:`yaw_angle` and :func:`yaw_loss`: the one-degree-of-freedom variant (paper,
   section "Yaw").
 
-Tangent order is ``[rho; phi]`` (translation first); ``J`` is the left Jacobian (CONVENTIONS.md).
+Tangent order is ``[rho; phi]`` (translation first); ``J`` is the left Jacobian (``notebooks/00_notation.md``).
 All Lie group operations come from :mod:`dpclite.lie`.
 """
 
@@ -25,7 +25,7 @@ import math
 import numpy as np
 import torch
 
-from dpclite import lie
+from dpclite.geometry import lie
 
 __all__ = [
     "JACOBIAN_METHODS", "correction_covariance", "se3_geodesic_loss", "so3_geodesic_loss",

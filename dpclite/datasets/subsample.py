@@ -33,7 +33,9 @@ from typing import Mapping, TextIO
 
 import numpy as np
 
-from dpclite.kitti import (COLOUR_CAMERAS, GRAY_CAMERAS, KittiFormatError, KittiFrameError, KittiMissingError, Sequence,
+from dpclite.cli import parse_frames as parse_frames_text
+from dpclite.geometry.trajectory import resolve_frames
+from dpclite.datasets.kitti import (COLOUR_CAMERAS, GRAY_CAMERAS, KittiFormatError, KittiFrameError, KittiMissingError, Sequence,
                            list_sequences, normalise_seq_id, write_poses, write_times)
 
 FORMAT = "dpclite-subsampled-kitti"
@@ -61,18 +63,8 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def parse_range(text: str) -> Range:
-    """``"a:b"`` -> ``(a, b)``: frames a .. b-1 (Python slice, b exclusive); ``"a:"`` -> ``(a, None)``."""
-    start, sep, stop = str(text).partition(":")
-    try:
-        if not sep:
-            raise ValueError
-        a = int(start) if start.strip() else 0
-        b = int(stop) if stop.strip() else None
-    except ValueError:
-        raise ValueError(f"frame range must look like A:B (frames A to B-1), e.g. 0:100; got {text!r}") from None
-    if a < 0 or (b is not None and b <= a):
-        raise ValueError(f"frame range {text!r} is empty or negative: need 0 <= A < B")
-    return a, b
+    """``"a:b"`` -> ``(a, b)``: frames a .. b-1 with Python slice semantics (``dpclite.cli.parse_frames``)."""
+    return parse_frames_text(text)
 
 
 def parse_frames(specs: list[str] | None) -> Range | dict[str, Range] | None:
@@ -196,13 +188,10 @@ def _resolve_ranges(root: Path, sequences, frames) -> dict[str, tuple[int, int]]
     for seq_id in seq_ids:
         seq = Sequence(root, seq_id)  # raises for an unknown sequence, naming those present
         rng = frames.get(seq_id) if isinstance(frames, Mapping) else frames
-        a, b = (0, None) if rng is None else rng
-        b = seq.n_frames if b is None else b
-        if not 0 <= a < b:
-            raise ValueError(f"sequence {seq_id}: empty frame range {a}:{b}")
-        if b > seq.n_frames:
-            raise KittiFrameError(f"sequence {seq_id}: frame range {a}:{b} goes beyond the images present "
-                                  f"({seq.path} has frames 000000-{seq.n_frames - 1:06d}, {seq.n_frames} frames)")
+        try:
+            a, b = resolve_frames(rng, seq.n_frames, f"{seq.path} (frames 000000-{seq.n_frames - 1:06d})")
+        except ValueError as err:
+            raise KittiFrameError(f"sequence {seq_id}: {err}") from None
         ranges[seq_id] = (int(a), int(b))
     return ranges
 
@@ -217,6 +206,25 @@ def _link_or_copy(src: Path, dst: Path, link: bool, methods: set) -> None:
             pass
     shutil.copyfile(src, dst)
     methods.add("copy")
+
+
+def _without_fingerprint(request) -> dict | None:
+    return None if not isinstance(request, dict) else {k: v for k, v in request.items() if k != "source_fingerprint"}
+
+
+def _source_fingerprint(root: Path, ranges: dict[str, tuple[int, int]]) -> str:
+    """Content fingerprint (``dpclite.cache``) of the source files a subsample reads: calib, times,
+    poses and the images of the selected frames. A source rebuilt in place is noticed."""
+    from dpclite.cache import fingerprint
+
+    files = []
+    for s, (a, b) in ranges.items():
+        seq = Sequence(root, s)
+        files += [seq.path / "calib.txt", seq.path / "times.txt"]
+        pose = root / "poses" / f"{s}.txt"
+        files += [pose] if pose.is_file() else []
+        files += [seq.image_path(i, cam) for cam in seq.cameras for i in range(a, min(b, seq.frames_available(cam)))]
+    return fingerprint({"kind": "subsample-source"}, files=files, root=root)
 
 
 def _prepare_out(out: Path, root: Path, request: dict, force: bool) -> bool:
@@ -238,6 +246,9 @@ def _prepare_out(out: Path, root: Path, request: dict, force: bool) -> bool:
     except json.JSONDecodeError:
         old = {}
     same = old.get("request") == request
+    stale = not same and _without_fingerprint(old.get("request")) == _without_fingerprint(request)
+    if stale:  # the same subsample of a source whose files changed since: ours to rebuild
+        force = True
     if same and old.get("complete") and all((out / e["file"]).is_file() for s in old["sequences"].values()
                                             for e in s["cache"].values()):
         return True
@@ -272,7 +283,8 @@ def subsample(kitti_root: str | os.PathLike, out: str | os.PathLike, sequences=N
     cache_cams = GRAY_CAMERAS if gray else COLOUR_CAMERAS
     request = {"format": FORMAT, "format_version": FORMAT_VERSION, "source_root": str(root.resolve()),
                "sequences": {s: list(r) for s, r in ranges.items()}, "size": [width, height],
-               "cache_mode": "gray" if gray else "rgb"}
+               "cache_mode": "gray" if gray else "rgb",
+               "source_fingerprint": _source_fingerprint(root, ranges)}
     if _prepare_out(out, root, request, force):
         if progress:
             print(f"{out}: already holds this subsample; nothing to do", file=stream or sys.stderr)
@@ -399,17 +411,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from dpclite.paths import kitti_root
 
-    try:
-        root = args.kitti or kitti_root()
-        if root is None:
-            raise ValueError("no dataset: give --kitti ROOT or set DPCLITE_KITTI=/path/to/dataset")
-        out = subsample(root, args.out, sequences=args.sequences, frames=parse_frames(args.frames),
-                        size=parse_size(args.size), gray=args.gray, link=not args.copy, force=args.force,
-                        progress=not args.quiet)
-        manifest = read_manifest(out)
-    except (ValueError, OSError) as exc:  # KittiFormatError is a ValueError, missing files an OSError
-        print(f"python -m dpclite subsample: error: {exc}", file=sys.stderr)
-        return 2
+    # bad input raises (KittiFormatError is a ValueError, missing files an OSError): one line, exit 2
+    root = args.kitti or kitti_root()
+    if root is None:
+        raise ValueError("no dataset: give --kitti ROOT or set DPCLITE_KITTI=/path/to/dataset")
+    out = subsample(root, args.out, sequences=args.sequences, frames=parse_frames(args.frames),
+                    size=parse_size(args.size), gray=args.gray, link=not args.copy, force=args.force,
+                    progress=not args.quiet)
+    manifest = read_manifest(out)
     print(f"{out}: subsampled KITTI from {manifest['source_root']} (files: {manifest['files']})")
     for s, e in manifest["sequences"].items():
         a, b = e["source_frames"]

@@ -1,4 +1,4 @@
-"""The paper's radial-distortion experiment (eq. 29, figure 5): distort rectified images, crop, scale back.
+"""The paper's radial-distortion experiment (eq. 29, figure 4): distort rectified images, crop, scale back.
 
 Eq. 29 (plumb bob, radial terms only) maps undistorted normalised image coordinates
 ``x_n = (u - cx) / fx, y_n = (v - cy) / fy`` to distorted ones:
@@ -12,7 +12,7 @@ so it is a scalar equation in the radius, ``r_d = r (1 + k1 r^2 + k2 r^4 + k3 r^
 bilinearly (``cv2.remap``). Barrel distortion (``k1 < 0``) pulls the picture towards the
 centre and leaves a blank border; :class:`RadialDistortion` finds the largest axis-aligned
 rectangle centred on the principal point that holds no blank pixel and scales it back to
-the original size, in one resampling (the three panels of figure 5 are ``image``,
+the original size, in one resampling (the three panels of figure 4 are ``image``,
 ``distort(image)`` and ``apply(image)``).
 
 A distorted dataset keeps the *undistorted* ``calib.txt``: the estimator is not told.
@@ -22,7 +22,6 @@ Command line: ``python -m dpclite distort --data ROOT --out DIR [--sequences 00 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import time
@@ -32,7 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dpclite import kitti
+from dpclite.datasets import kitti
 
 KAPPA = (-0.3, 0.2, 0.01)  # the paper's coefficients (kappa_1, kappa_2, kappa_3)
 DISTORTION_VERSION = 1
@@ -167,13 +166,13 @@ class RadialDistortion:
         raise RuntimeError("could not find a blank-free crop")  # pragma: no cover
 
     def distort(self, img: np.ndarray) -> np.ndarray:
-        """The distorted image (middle panel of figure 5): bilinear, blank (0) outside the rectified image."""
+        """The distorted image (middle panel of figure 4): bilinear, blank (0) outside the rectified image."""
         self._check(img)
         return cv2.remap(img, *self.map_distort, interpolation=cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
     def apply(self, img: np.ndarray) -> np.ndarray:
-        """Distorted, cropped and scaled back to the original size (right panel of figure 5)."""
+        """Distorted, cropped and scaled back to the original size (right panel of figure 4)."""
         self._check(img)
         return cv2.remap(img, *self.map_apply, interpolation=cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
@@ -232,18 +231,14 @@ def distort_sequence(src_root: str | Path, seq_id, out_root: str | Path, kappa=K
 
 
 def source_fingerprint(root: Path, seqs: list[str]) -> str:
-    """A hash of the source's files (names, sizes, modification times): a regenerated source is noticed."""
-    h = hashlib.sha1()
+    """Content fingerprint (``dpclite.cache``) of the source sequences' files and pose files: a
+    source rebuilt in place is noticed, a copied one is recognised."""
+    from dpclite.cache import dataset_files, fingerprint
+
     for seq_id in seqs:
-        folder = root / "sequences" / seq_id
-        if not folder.is_dir():
-            raise kitti.KittiMissingError(f"{folder}: missing sequence folder")
-        files = sorted(p for p in folder.rglob("*") if p.is_file())
-        pose = root / "poses" / f"{seq_id}.txt"
-        for p in files + ([pose] if pose.is_file() else []):
-            st = p.stat()
-            h.update(f"{p.relative_to(root)}:{st.st_size}:{st.st_mtime_ns};".encode())
-    return h.hexdigest()
+        if not (root / "sequences" / seq_id).is_dir():
+            raise kitti.KittiMissingError(f"{root / 'sequences' / seq_id}: missing sequence folder")
+    return fingerprint({"kind": "distortion-source"}, files=dataset_files(root, seqs), root=root)
 
 
 def distort_dataset(src_root: str | Path, out_root: str | Path, sequences=None, kappa=KAPPA,
@@ -254,7 +249,7 @@ def distort_dataset(src_root: str | Path, out_root: str | Path, sequences=None, 
     """
     src_root, out_root = Path(src_root).resolve(), Path(out_root)
     seqs = [kitti.normalise_seq_id(s) for s in sequences] if sequences else kitti.list_sequences(src_root)
-    wanted = {"distortion_version": DISTORTION_VERSION, "source": str(src_root), "sequences": seqs,
+    wanted = {"distortion_version": DISTORTION_VERSION, "sequences": seqs,
               "kappa": [float(k) for k in kappa], "source_fingerprint": source_fingerprint(src_root, seqs)}
     manifest_path = out_root / "manifest.json"
     if manifest_path.is_file() and not force:
@@ -272,7 +267,7 @@ def distort_dataset(src_root: str | Path, out_root: str | Path, sequences=None, 
         shutil.rmtree(out_root / "sequences" / seq_id, ignore_errors=True)
     t0 = time.perf_counter()
     summaries = {s: distort_sequence(src_root, s, out_root, kappa) for s in seqs}
-    manifest_path.write_text(json.dumps({**wanted, "summary": summaries,
+    manifest_path.write_text(json.dumps({**wanted, "source": str(src_root), "summary": summaries,
                                          "seconds": round(time.perf_counter() - t0, 1)}, indent=1))
     return out_root
 

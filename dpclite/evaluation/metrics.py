@@ -1,9 +1,10 @@
 """Trajectory metrics of the paper (section "Evaluation Metrics"): m-ATE (eq. 30),
 c-ATE (eq. 31), segment errors (eq. 32, the KITTI devkit's) and relative pose errors.
 
-Explained in chapter 3 (``notebooks/03_kitti_and_metrics.ipynb``).
+Explained in chapter 3 (``notebooks/03_kitti_and_metrics.ipynb``). The trajectory algebra it
+uses (composing, re-basing, selecting frames) is :mod:`dpclite.geometry.trajectory`.
 
-Conventions (CONVENTIONS.md): a trajectory is an ``[N, 4, 4]`` float64 array of poses
+Notation (``notebooks/00_notation.md``): a trajectory is an ``[N, 4, 4]`` float64 array of poses
 ``T_0i`` (KITTI's ``poses/NN.txt``: frame i in the frame of the first camera), the
 estimate written ``That_0i``, the ground truth ``T_0i``.
 
@@ -32,7 +33,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from dpclite.lie import normalize, se3_inv, so3_angle
+from dpclite.geometry.lie import normalize, se3_inv, so3_angle
+# the trajectory algebra lives in dpclite.geometry.trajectory; re-exported here, where chapter 3 met it
+from dpclite.geometry.trajectory import (conjugate_into_camera, poses_from_relative, rebase,  # noqa: F401
+                                        relative_from_poses, resolve_frames, select_frames, trajectory_distances)
 
 DEFAULT_LENGTHS: tuple[float, ...] = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 DEFAULT_STEP = 10  # the devkit's step_size: a new segment start every 10 frames (1 s)
@@ -78,74 +82,6 @@ def _check_pair(est, gt) -> tuple[np.ndarray, np.ndarray]:
                          f"{gt.shape[0]}: they must cover the same frames (select a frame "
                          f"range of the ground truth to score a partial estimate)")
     return est, gt
-
-
-def rebase(poses: np.ndarray) -> np.ndarray:
-    """Re-express a trajectory relative to its first pose: ``T_0i <- T_00^-1 T_0i``."""
-    poses = np.asarray(poses, dtype=np.float64)
-    return se3_inv(poses[0]) @ poses
-
-
-def poses_from_relative(relative, first: np.ndarray | None = None) -> np.ndarray:
-    """Absolute poses from relative motions: ``T_0i = T_0,i-1 T_{i-1,i}``.
-
-    ``relative``: ``[N-1, 4, 4]``, entry k the motion ``T_{k,k+1}`` (the frame-to-frame
-    output of a VO, or :func:`relative_from_poses`); ``first``: ``T_00`` (default the
-    identity, as in KITTI's pose files). Returns ``[N, 4, 4]`` float64. The inverse of
-    :func:`relative_from_poses`.
-    """
-    rel = np.asarray(relative, dtype=np.float64)
-    if rel.size == 0:  # no motion (e.g. an empty list): just the first pose
-        rel = rel.reshape(0, 4, 4)
-    if rel.ndim != 3 or rel.shape[1:] != (4, 4):
-        raise ValueError(f"relative motions: expected shape [N-1, 4, 4], got {rel.shape}")
-    out = np.empty((rel.shape[0] + 1, 4, 4))
-    out[0] = np.eye(4) if first is None else np.asarray(first, dtype=np.float64)
-    for k in range(rel.shape[0]):
-        out[k + 1] = out[k] @ rel[k]
-    return out
-
-
-def relative_from_poses(poses) -> np.ndarray:
-    """Frame-to-frame motions ``T_{i,i+1} = T_0i^-1 T_0,i+1`` of ``[N, 4, 4]`` poses: ``[N-1, 4, 4]``.
-
-    A true matrix inverse (not ``se3_inv``), so that :func:`poses_from_relative` gives the
-    poses back to rounding even for KITTI's 7-digit, not quite orthonormal rotations.
-    """
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] < 1:
-        raise ValueError(f"poses: expected shape [N, 4, 4] with N >= 1, got {poses.shape}")
-    return np.linalg.inv(poses[:-1]) @ poses[1:]
-
-
-def select_frames(gt: np.ndarray, first: int, stop: int | None = None) -> np.ndarray:
-    """Ground truth of frames ``first .. stop-1`` (Python slice), re-based so frame ``first`` is identity."""
-    gt = np.asarray(gt, dtype=np.float64)
-    n = gt.shape[0]
-    stop = n if stop is None else stop
-    if not (0 <= first < stop <= n):
-        raise ValueError(f"frame range {first}:{stop} is outside the ground truth's 0:{n}")
-    return rebase(gt[first:stop])
-
-
-def conjugate_into_camera(poses: np.ndarray, T_cam_cam0: np.ndarray) -> np.ndarray:
-    """Move a camera-0 trajectory into another rigidly attached camera.
-
-    ``T_c,0i = T_cam_cam0 T_0i T_cam_cam0^-1``: the pose of camera ``cam`` at frame i in
-    the frame of camera ``cam`` at frame 0 (KITTI's ground truth is camera 0's; a colour
-    camera-2 trajectory is scored against the ground truth conjugated into camera 2).
-    """
-    T = np.asarray(T_cam_cam0, dtype=np.float64)
-    if T.shape != (4, 4):
-        raise ValueError(f"T_cam_cam0 must be 4x4, got {T.shape}")
-    return T @ np.asarray(poses, dtype=np.float64) @ se3_inv(T)
-
-
-def trajectory_distances(poses: np.ndarray) -> np.ndarray:
-    """Cumulative path length (m) at every frame, from the positions (the devkit's ``trajectoryDistances``)."""
-    t = np.asarray(poses, dtype=np.float64)[:, :3, 3]
-    steps = np.linalg.norm(np.diff(t, axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(steps)])
 
 
 def _relative_errors(est: np.ndarray, gt: np.ndarray, first: np.ndarray, last: np.ndarray):
@@ -330,8 +266,9 @@ def evaluate_trajectory(est, gt, *, frames: tuple[int, int | None] | None = None
                         gaps: Sequence[int] = DEFAULT_GAPS) -> dict:
     """All metrics of an estimate against the ground truth, as a JSON-ready dict.
 
-    - ``frames=(a, b)``: the estimate covers ground-truth frames ``a .. b-1`` (``b=None``:
-      to the end); the ground truth is cut and re-based so frame a is the identity.
+    - ``frames=(a, b)``: the estimate covers ground-truth frames ``a .. b-1`` (Python slice
+      semantics, :func:`resolve_frames`); the ground truth is cut and re-based so frame a is
+      the identity. The result's ``frames`` is the resolved ``[a, b]``.
     - ``T_cam_cam0``: the estimate is of another camera (e.g. colour camera 2); the
       ground truth (camera 0's) is conjugated into it (:func:`conjugate_into_camera`).
     - Both trajectories are re-based onto their first pose (no other alignment).
@@ -346,13 +283,15 @@ def evaluate_trajectory(est, gt, *, frames: tuple[int, int | None] | None = None
     """
     gt = as_trajectory(gt, "ground truth")
     est = as_trajectory(est, "estimate")
+    where = ""
     if frames is not None:
-        a, b = frames
-        gt = select_frames(gt, int(a), None if b is None else int(b))
+        a, b = resolve_frames(frames, gt.shape[0], "the ground truth")
+        gt = select_frames(gt, a, b)
+        where = f" (ground-truth frames {a}:{b})"
     if est.shape[0] != gt.shape[0]:
-        where = "" if frames is None else f" (ground-truth frames {frames[0]}:{'' if frames[1] is None else frames[1]})"
         raise ValueError(f"the estimate has {est.shape[0]} poses but the ground truth has "
                          f"{gt.shape[0]}{where}: they must cover the same frames")
+    resolved = None if frames is None else [a, b]
     gt = rebase(gt)
     if T_cam_cam0 is not None:
         gt = conjugate_into_camera(gt, T_cam_cam0)
@@ -366,6 +305,7 @@ def evaluate_trajectory(est, gt, *, frames: tuple[int, int | None] | None = None
     rpe = relative_pose_errors(est, gt, gaps)
     result = {
         "n_frames": int(est.shape[0]),
+        "frames": resolved,
         "m_ate_trans_m": m_t,
         "m_ate_rot_deg": m_r,
         "c_ate_trans_m": float(c_t[-1]),

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dpclite.lie import so3_exp
-from dpclite.sim_render import MATERIALS, QuadBuilder, Scene
+from dpclite.geometry.lie import so3_exp
+from dpclite.datasets.sim_render import MATERIALS, QuadBuilder, Scene
 
 CAMERA_HEIGHT = 1.65  # m, KITTI's camera 0 above the road
 LANE_OFFSET = 1.8  # m, the car drives this far right of the centreline

@@ -3,7 +3,7 @@
 Chapter 05 (``notebooks/05_stereo_vo.ipynb``) derives everything here.
 
 A rectified pair shares intrinsics ``(fx, fy, cu, cv)`` and rotation; the right camera
-sits at ``+b`` along the left camera's x axis (CONVENTIONS.md). A point
+sits at ``+b`` along the left camera's x axis (``notebooks/00_notation.md``). A point
 ``p = (X, Y, Z)`` in the LEFT camera frame is observed as the 3-vector
 ``y = (uL, vL, uR)``::
 
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dpclite.lie import so3_wedge
+from dpclite.geometry.lie import so3_wedge
 
 
 @dataclass(frozen=True)

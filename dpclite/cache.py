@@ -1,0 +1,156 @@
+"""Content fingerprints: the one key every cache of the course is stored under.
+
+A cache (a synthetic dataset, a distorted copy, a subsample, a VO run, and later the
+network's resized images and models) is valid exactly when the *content* of what it was
+made from is unchanged. Paths are not content: a dataset rebuilt in place (``simulate
+--force``, ``distort --force``, ``subsample --force``) keeps its paths and changes its
+files, and a copied dataset changes its paths and keeps its files. So every cache key
+here is a SHA-1 of
+
+- the bytes of every input file (an image, ``calib.txt``, a pose file), and
+- the JSON of every parameter that changes the result (plus a version number that a
+  module bumps when its output changes for the same inputs).
+
+Hashing bytes costs about a second per GB; to keep repeated look-ups instant, each
+file's digest is remembered under ``data/cache/digests.json``, keyed on the file's
+path, size, modification time and inode: a file rewritten in place gets a new
+modification time and is hashed again. A file modified in the last two seconds is
+never remembered (file systems stamp times coarsely, so a quick second rewrite of the
+same size could otherwise keep its stamp: git's "racy" case).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Iterable
+
+_MEMO: dict[str, str] | None = None
+_MEMO_DIRTY = False
+_LOCK = threading.Lock()
+_MEMO_MAX = 200_000  # entries kept in digests.json (about 30 MB); older ones are dropped first
+
+
+def _memo_path() -> Path:
+    from dpclite.paths import data_dir
+
+    return data_dir() / "cache" / "digests.json"
+
+
+def _memo() -> dict[str, str]:
+    global _MEMO
+    if _MEMO is None:
+        try:
+            _MEMO = json.loads(_memo_path().read_text())
+            if not isinstance(_MEMO, dict):
+                _MEMO = {}
+        except (OSError, ValueError):
+            _MEMO = {}
+    return _MEMO
+
+
+RACY_NS = 2_000_000_000  # files younger than this are hashed every time
+
+
+def _stat_key(path: Path) -> str | None:
+    """The memo key of a file, or None when it was modified too recently to trust its stamp."""
+    st = path.stat()
+    if time.time_ns() - st.st_mtime_ns < RACY_NS:
+        return None
+    return f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}"
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """SHA-1 of a file's bytes (hex), remembered on its path, size, mtime and inode."""
+    global _MEMO_DIRTY
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: missing (cannot fingerprint it)")
+    key = _stat_key(path)
+    if key is not None:
+        with _LOCK:
+            known = _memo().get(key)
+        if known is not None:
+            return known
+    h = hashlib.sha1()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    digest = h.hexdigest()
+    if key is not None:
+        with _LOCK:
+            _memo()[key] = digest
+            _MEMO_DIRTY = True
+    return digest
+
+
+def save_memo() -> None:
+    """Write the remembered digests to ``data/cache/digests.json`` (atomically)."""
+    global _MEMO_DIRTY
+    with _LOCK:
+        if not _MEMO_DIRTY or _MEMO is None:
+            return
+        memo = _MEMO
+        if len(memo) > _MEMO_MAX:
+            memo = dict(list(memo.items())[-_MEMO_MAX:])
+        path = _memo_path()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(memo))
+        tmp.replace(path)
+        _MEMO_DIRTY = False
+
+
+def _json(value) -> str:
+    try:
+        return json.dumps(value, sort_keys=True, default=_default)
+    except TypeError as err:
+        raise TypeError(f"fingerprint: cannot key a cache on {value!r}: {err}") from None
+
+
+def _default(value):
+    import numpy as np  # only when a caller passes numpy values
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        raise TypeError("pass paths through files=, not as parameters")
+    raise TypeError(f"{type(value).__name__} is not JSON")
+
+
+def fingerprint(params=None, files: Iterable[str | os.PathLike] = (), root: str | os.PathLike | None = None) -> str:
+    """The cache key of a result: SHA-1 (hex) of ``params`` (JSON) and the bytes of ``files``.
+
+    ``files`` are hashed in the order given, each under its name relative to ``root``
+    (when given) so that a copied dataset keeps its key; without ``root`` only the
+    contents and their order count.
+    """
+    h = hashlib.sha1(_json(params).encode())
+    base = None if root is None else Path(root).resolve()
+    for f in files:
+        p = Path(f)
+        name = str(p.resolve().relative_to(base)) if base is not None else ""
+        h.update(f"\0{name}\0{file_digest(p)}".encode())
+    save_memo()
+    return h.hexdigest()
+
+
+def dataset_files(root: str | os.PathLike, seq_ids: Iterable[str]) -> list[Path]:
+    """Every file of the listed sequences of a KITTI-layout dataset (images, calib, times) and their pose files."""
+    root = Path(root)
+    out: list[Path] = []
+    for seq_id in seq_ids:
+        folder = root / "sequences" / seq_id
+        if not folder.is_dir():
+            raise FileNotFoundError(f"{folder}: missing sequence folder")
+        out.extend(sorted(p for p in folder.rglob("*") if p.is_file()))
+        pose = root / "poses" / f"{seq_id}.txt"
+        if pose.is_file():
+            out.append(pose)
+    return out

@@ -1,0 +1,1 @@
+"""Sparse stereo visual odometry, the estimator DPC-Net corrects (chapter 5)."""
