@@ -24,6 +24,8 @@ SUBCOMMANDS = {
     "simulate": ("dpclite.datasets.sim", "generate the synthetic KITTI-like stereo dataset"),
     "distort": ("dpclite.datasets.distortion", "write a radially distorted copy of a dataset (eq. 29)"),
     "vo": ("dpclite.odometry.vo", "run sparse stereo visual odometry on a sequence"),
+    "train": ("dpclite.learning.train", "train a corrector (DPC-Net, or the blind constant/linear ones) on sequences"),
+    "correct": ("dpclite.learning.correct", "correct a sequence's S-VO with a trained corrector"),
 }
 
 

@@ -163,6 +163,10 @@ class _GeodesicLoss(torch.autograd.Function):
 def correction_covariance(T_targets):
     """Sample covariance (``1/(N-1)``) of the target corrections' log coordinates (eqs. 5-6).
 
+    The spread is taken about the mean ``xi*_bar`` of eq. 6 (like ``np.cov``), not the second
+    moment about zero, so a biased estimator's mean correction is not counted as spread. It is
+    the spread of the *targets*, which eq. 2 uses (as its inverse) to normalise ``g``.
+
     ``T_targets``: ``[N, 4, 4]`` poses -> 6x6 covariance of ``xi*_i = log(T*_i)`` (order
     ``[rho; phi]``), or ``[N, 3, 3]`` rotations -> 3x3 covariance of ``phi*_i = log(C*_i)``.
     numpy or torch in, the same type (and dtype) back; computed in float64 internally.

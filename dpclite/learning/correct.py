@@ -1,0 +1,163 @@
+"""``python -m dpclite correct``: apply a trained corrector to a sequence's S-VO.
+
+The sequence is cut into non-overlapping windows ``i = 0, dp, 2dp, ...`` (the test dp:
+4, or 3 on distorted images); the corrector predicts each window's ``xi`` and the
+corrected estimate of the window is ``exp(xi^) That_{i,i+dp}`` (eq. 4). Two ways to put
+them back into a full-rate trajectory:
+
+- ``--fuse none``: the authors' scheme: each window's ``That_{i,i+dp}`` is replaced by the
+  corrected one and the frames inside a window follow the VO;
+- ``--fuse posegraph`` (default): the correction and the window's VO motions are fused
+  by pose-graph relaxation (eqs. 21-25, :mod:`dpclite.fusion.posegraph`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dpclite.learning.train import load_checkpoint
+
+
+class LoadedCorrector:
+    """A corrector read from ``MODEL.pt`` (any kind), predicting ``xi`` ``[N, 6]`` for samples."""
+
+    def __init__(self, payload: dict, source: str = "model"):
+        self.payload = payload
+        self.source = source
+        self.kind = payload["kind"]
+        self.target = payload.get("target", "pose")
+        self.camera = payload.get("camera")
+        self.size = None if payload.get("size") is None else tuple(payload["size"])
+        self._blind = None
+        self._model = None
+        if self.kind in ("constant", "linear"):
+            from dpclite.learning.baselines import BLIND
+
+            self._blind = BLIND[self.kind].from_state(payload["state"])
+
+    @property
+    def sees_images(self) -> bool:
+        return self._blind is None
+
+    def _network(self):
+        if self._model is None:
+            import torch
+
+            from dpclite.learning.baselines import LinearCorrector
+            from dpclite.learning.corrector import NetworkCorrector
+            from dpclite.learning.dpcnet import from_config
+
+            p = self.payload
+            linear = None if p.get("linear") is None else LinearCorrector.from_state(p["linear"])
+            model = NetworkCorrector(from_config(p["net_config"]), np.asarray(p["out_scale"]), linear)
+            model.load_state_dict(p["state"])
+            model.eval()
+            self._model = model
+            self._torch = torch
+        return self._model
+
+    def predict(self, samples, frames: dict | None = None, batch_size: int = 128,
+                shuffle_images: np.random.Generator | None = None) -> np.ndarray:
+        """``xi`` ``[N, 6]`` (float64) of every sample. ``frames``: seq id -> resized frames (networks only).
+
+        ``shuffle_images``: a generator to permute the image quads among the samples (the
+        control that shows whether a network uses its images).
+        """
+        if self._blind is not None:
+            return self._blind.predict(samples.xi_vo)
+        from dpclite.learning.dataset import CorrectionDataset, Normalisation
+
+        if frames is None:
+            raise ValueError(f"{self.source}: a {self.kind} model needs the sequence's images")
+        model = self._network()
+        torch = self._torch
+        norm = Normalisation.from_state(self.payload["normalisation"])
+        ds = CorrectionDataset(samples, frames, norm, mono=self.payload.get("mono", False))
+        order = np.arange(len(ds)) if shuffle_images is None else shuffle_images.permutation(len(ds))
+        out = []
+        with torch.no_grad():
+            for a in range(0, len(ds), batch_size):
+                idx = range(a, min(a + batch_size, len(ds)))
+                x = torch.stack([ds[int(order[k])][0] for k in idx])
+                xi_n = ds.xi_hat_norm[list(idx)]
+                xi = ds.xi_hat[list(idx)]
+                out.append(model(x, xi_n, xi).double().numpy())
+        return np.concatenate(out) if out else np.zeros((0, 6))
+
+
+def load_corrector(path) -> LoadedCorrector:
+    return LoadedCorrector(load_checkpoint(Path(path)), str(path))
+
+
+def apply_corrections(vo_poses: np.ndarray, starts: np.ndarray, dp: int, xi: np.ndarray,
+                      fuse: str = "none", sigma_v=None, sigma_c=None) -> np.ndarray:
+    """The corrected full-rate trajectory ``[N, 4, 4]`` from the VO poses and each window's ``xi``."""
+    from dpclite.fusion import posegraph
+
+    if fuse == "none":
+        return posegraph.replace_trajectory(vo_poses, xi, dp)
+    if fuse == "posegraph":
+        return posegraph.fuse_trajectory(vo_poses, xi, dp, sigma_v, sigma_c)
+    raise ValueError(f"--fuse must be posegraph or none, got {fuse!r}")
+
+
+# --------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, type=Path, help="dataset root (KITTI layout)")
+    parser.add_argument("--sequence", required=True, metavar="NN")
+    parser.add_argument("--model", required=True, type=Path, metavar="MODEL.pt", help="from python -m dpclite train")
+    parser.add_argument("--dp", type=int, default=4, help="test window length (default 4; the paper uses 3 when distorted)")
+    parser.add_argument("--camera", default=None, choices=["gray", "colour"],
+                        help="images the network sees (default: the model's; another is an error)")
+    parser.add_argument("--size", default=None, help="network input HxW (default: the model's; another is an error)")
+    parser.add_argument("--fuse", default="posegraph", choices=["posegraph", "none"],
+                        help="pose-graph relaxation (eqs. 21-25) or the authors' replacement scheme")
+    parser.add_argument("--out", required=True, type=Path, metavar="CORRECTED.txt", help="KITTI-format poses")
+    parser.add_argument("--stats", default=None, type=Path, metavar="STATS.json", help="every window's predicted xi")
+
+
+def main(args: argparse.Namespace) -> int:
+    from dpclite.datasets.kitti import write_poses
+    from dpclite.learning.dataset import load_sequence
+    from dpclite.learning.images import parse_hw
+
+    if args.dp < 1:
+        raise ValueError(f"--dp must be >= 1, got {args.dp}")
+    corrector = load_corrector(args.model)
+    camera, size = corrector.camera or "colour", corrector.size or (48, 160)
+    if args.camera is not None and corrector.sees_images and args.camera != camera:
+        raise ValueError(f"--camera {args.camera}: {args.model} was trained on the {camera} images")
+    if args.size is not None and corrector.sees_images and parse_hw(args.size) != tuple(size):
+        raise ValueError(f"--size {args.size}: {args.model} was trained on {size[0]}x{size[1]} images")
+    data = load_sequence(args.data, args.sequence, camera, tuple(size), progress=True)
+    samples = data.samples((args.dp,), "nonoverlapping")
+    xi = corrector.predict(samples, {data.seq_id: data.frames})
+    sigma_v, sigma_c = fusion_covariances(corrector, data) if args.fuse == "posegraph" else (None, None)
+    poses = apply_corrections(data.vo, samples.start, args.dp, xi, args.fuse, sigma_v, sigma_c)
+    write_poses(args.out, poses)
+    if args.stats:
+        args.stats.write_text(json.dumps(dict(model=str(args.model), kind=corrector.kind, target=corrector.target,
+                                              sequence=data.seq_id, dp=args.dp, fuse=args.fuse,
+                                              windows=[dict(start=int(s), xi=x.tolist())
+                                                       for s, x in zip(samples.start, xi)]), indent=1))
+    print(f"wrote {len(poses)} corrected poses of sequence {data.seq_id} to {args.out} "
+          f"({len(samples)} windows of dp {args.dp}, {corrector.kind}, fuse {args.fuse})", file=sys.stderr)
+    return 0
+
+
+def fusion_covariances(corrector: LoadedCorrector, data):
+    """Sigma_v and Sigma_c of the pose graph: the VO's own covariances (when it gives them)
+    and the model's stored validation residual covariance (else its target covariance)."""
+    sigma_v = data.vo_covariances
+    p = corrector.payload
+    sigma_c = p.get("residual_covariance") or p.get("covariance")
+    if sigma_v is None or sigma_c is None:
+        raise ValueError(f"{corrector.source}: no covariances for the pose graph (VO covariances "
+                         f"{'present' if sigma_v is not None else 'missing'}, correction covariance "
+                         f"{'present' if sigma_c is not None else 'missing'}); use --fuse none")
+    return sigma_v, np.asarray(sigma_c)

@@ -1,0 +1,121 @@
+"""The training data of DPC-Net: one sequence's ground truth, S-VO estimates and resized
+frames (:class:`SequenceData`), and the torch ``Dataset`` of image quads and targets.
+
+A sample is the image quad ``I_{t_i, t_i+dp}`` (the stereo pairs at both time steps;
+the left images alone for the monocular rotation and yaw variants, as in the paper),
+normalised per channel with the training set's mean and spread, together with the VO's
+estimate ``xi_hat = log(That_{i,i+dp})`` and the target ``T*_i`` (eq. 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from dpclite.learning.targets import CorrectionSamples, correction_samples
+
+
+@dataclass
+class SequenceData:
+    """What training and correction need of one sequence.
+
+    ``gt`` and ``vo``: ``[M, 4, 4]`` poses ``T_0i`` of camera 0 (the VO runs on the gray pair
+    as in the paper's estimator; the ground truth is re-based on the first frame);
+    ``frames``: uint8 ``[M, 2, H, W, C]`` resized images of the network's camera pair.
+    """
+
+    seq_id: str
+    gt: np.ndarray
+    vo: np.ndarray
+    frames: np.ndarray
+    vo_covariances: np.ndarray | None = None
+
+    def samples(self, dps, windows: str) -> CorrectionSamples:
+        return correction_samples(self.gt, self.vo, dps, windows, seq_id=self.seq_id)
+
+
+def load_sequence(root, seq_id: str, camera: str = "colour", size: tuple[int, int] = (48, 160),
+                  vo_camera: str = "gray", progress: bool = True) -> SequenceData:
+    """Ground truth, the (cached) S-VO over every frame with images, and the resized frames."""
+    from dpclite.datasets.kitti import Sequence
+    from dpclite.geometry.trajectory import select_frames
+    from dpclite.learning.images import resized_frames
+    from dpclite.odometry.vo import run_vo
+
+    seq = Sequence(root, seq_id)
+    if seq.poses is None:
+        raise FileNotFoundError(f"{seq.root / 'poses' / (seq.seq_id + '.txt')}: missing ground truth; "
+                                f"sequence {seq.seq_id} cannot give correction targets")
+    frames = resized_frames(seq, camera, size, progress=progress)
+    from dpclite.odometry.stereo_camera import camera_indices
+
+    n_vo = seq.frames_available(camera_indices(vo_camera)[0])
+    m = min(len(frames), n_vo, len(seq.poses))
+    res = run_vo(seq, (0, m), vo_camera, cache=True, progress=progress)
+    cov = getattr(res, "covariances", None)
+    return SequenceData(seq.seq_id, select_frames(seq.poses, 0, m), np.asarray(res.poses), frames[:m],
+                        None if cov is None else np.asarray(cov))
+
+
+@dataclass
+class Normalisation:
+    """Per-channel image mean/std (0-255 scale) and the mean/std of ``xi_hat`` over the training set."""
+
+    image_mean: np.ndarray
+    image_std: np.ndarray
+    xi_mean: np.ndarray
+    xi_std: np.ndarray
+
+    @staticmethod
+    def fit(frames: list[np.ndarray], samples: CorrectionSamples, mono: bool) -> "Normalisation":
+        pix = np.concatenate([f[:, :1] if mono else f for f in frames], axis=0).astype(np.float64)
+        c = pix.shape[-1]
+        mean = pix.reshape(-1, c).mean(axis=0)
+        std = pix.reshape(-1, c).std(axis=0) + 1e-3
+        xi_std = samples.xi_vo.std(axis=0)
+        return Normalisation(mean, std, samples.xi_vo.mean(axis=0), np.where(xi_std > 1e-12, xi_std, 1.0))
+
+    def state(self) -> dict:
+        return {k: np.asarray(getattr(self, k)).tolist() for k in ("image_mean", "image_std", "xi_mean", "xi_std")}
+
+    @staticmethod
+    def from_state(state: dict) -> "Normalisation":
+        return Normalisation(*(np.asarray(state[k], dtype=np.float64)
+                               for k in ("image_mean", "image_std", "xi_mean", "xi_std")))
+
+
+def image_quad(frames: np.ndarray, start: int, dp: int, mono: bool, norm: Normalisation) -> torch.Tensor:
+    """``[2, C', H, W]`` float32: the (stereo or left) images at ``start`` and ``start + dp``, normalised,
+    each time step's images stacked on channels (C' = 2C stereo, C mono)."""
+    quad = frames[[start, start + dp]]  # [2, 2, H, W, C]
+    if mono:
+        quad = quad[:, :1]
+    x = (quad.astype(np.float32) - norm.image_mean.astype(np.float32)) / norm.image_std.astype(np.float32)
+    x = np.moveaxis(x, -1, 2)  # [2, cams, C, H, W]
+    return torch.from_numpy(np.ascontiguousarray(x.reshape(2, -1, *x.shape[-2:])))
+
+
+class CorrectionDataset(Dataset):
+    """Samples of one or several sequences: ``(images [2, C', H, W], xi_hat normalised [6], xi_hat [6],
+    T* [4, 4], index)``."""
+
+    def __init__(self, samples: CorrectionSamples, frames: dict[str, np.ndarray], norm: Normalisation,
+                 mono: bool = False):
+        missing = sorted(set(samples.seq) - set(frames))
+        if missing:
+            raise ValueError(f"no frames for sequence(s) {missing}")
+        self.samples, self.frames, self.norm, self.mono = samples, frames, norm, mono
+        self.xi_hat_norm = torch.from_numpy(((samples.xi_vo - norm.xi_mean) / norm.xi_std).astype(np.float32))
+        self.xi_hat = torch.from_numpy(samples.xi_vo.astype(np.float32))
+        self.T_target = torch.from_numpy(samples.T_target.astype(np.float32))
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, k: int):
+        s = self.samples
+        x = image_quad(self.frames[s.seq[k]], int(s.start[k]), int(s.dp[k]), self.mono, self.norm)
+        return x, self.xi_hat_norm[k], self.xi_hat[k], self.T_target[k], k

@@ -1,0 +1,192 @@
+"""Correction targets (eq. 1), blind correctors, DPC-Net (figure 2), training and correction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dpclite.geometry.lie import se3_exp, se3_log
+from dpclite.geometry.trajectory import poses_from_relative
+from dpclite.learning.baselines import ConstantCorrector, LinearCorrector
+from dpclite.learning.dataset import SequenceData
+from dpclite.learning.dpcnet import DPCNet, n_parameters
+from dpclite.learning.targets import correction_samples, window_starts
+from dpclite.learning.train import TrainConfig, TrainingError, load_checkpoint, train_network
+
+
+def _drive(rng, m, bias=1.03, noise=0.0):
+    """Ground truth (1 m/frame forward, gentle turns) and a VO whose steps are ``bias`` too long."""
+    steps = se3_exp(np.column_stack([rng.normal(0, 0.01, m - 1), rng.normal(0, 0.01, m - 1), np.ones(m - 1),
+                                     rng.normal(0, 0.002, (m - 1, 2)), rng.normal(0, 0.02, m - 1)]))
+    gt = poses_from_relative(steps)
+    vo_steps = steps.copy()
+    vo_steps[:, :3, 3] *= bias
+    if noise:
+        vo_steps = se3_exp(rng.normal(0, noise, (m - 1, 6))) @ vo_steps
+    return gt, poses_from_relative(vo_steps)
+
+
+def test_window_starts_all_and_nonoverlapping():
+    np.testing.assert_array_equal(window_starts(10, 4, "all"), np.arange(6))
+    np.testing.assert_array_equal(window_starts(10, 4, "nonoverlapping"), [0, 4])
+    np.testing.assert_array_equal(window_starts(9, 4, "nonoverlapping"), [0, 4])
+    assert window_starts(3, 4).size == 0
+    with pytest.raises(ValueError, match="dp"):
+        window_starts(10, 0)
+
+
+def test_targets_satisfy_eqs_1_and_4(rng):
+    gt, vo = _drive(rng, 30, noise=0.01)
+    s = correction_samples(gt, vo, dps=(3, 4, 5), windows="all")
+    assert len(s) == (30 - 3) + (30 - 4) + (30 - 5)
+    np.testing.assert_allclose(se3_exp(s.xi_target) @ s.T_vo, s.T_true, atol=1e-10)  # eq. 4
+    i, dp = int(s.start[40]), int(s.dp[40])
+    np.testing.assert_allclose(s.T_true[40], np.linalg.inv(gt[i]) @ gt[i + dp], atol=1e-12)
+    with pytest.raises(ValueError, match="need at least"):
+        correction_samples(gt[:4], vo[:4], dps=(4,), seq_id="07")
+
+
+@pytest.mark.kitti
+@pytest.mark.slow
+def test_targets_on_real_excerpt_pairs(kitti_excerpt):
+    from dpclite.datasets.kitti import Sequence
+    from dpclite.geometry.trajectory import select_frames
+    from dpclite.odometry.vo import run_vo
+
+    seq = Sequence(kitti_excerpt, "06")
+    res = run_vo(seq, (0, 21), "gray", cache=True)
+    gt = select_frames(seq.poses, 0, 21)
+    s = correction_samples(gt, res.poses, dps=(4,), windows="nonoverlapping")
+    assert len(s) == 5
+    np.testing.assert_allclose(se3_exp(s.xi_target) @ s.T_vo, s.T_true, atol=1e-9)
+    # the VO is good to about a percent: the corrections are small
+    assert np.abs(s.xi_target[:, :3]).max() < 0.2 and np.abs(s.xi_target[:, 3:]).max() < 0.01
+
+
+def test_blind_correctors_recover_what_they_can_see(rng):
+    gt, vo = _drive(rng, 200, bias=1.05)
+    s = correction_samples(gt, vo, dps=(4,), windows="all")
+    const = ConstantCorrector().fit(s)
+    np.testing.assert_allclose(const.predict(s.xi_vo[:3]), np.tile(s.xi_target.mean(0), (3, 1)))
+    lin = LinearCorrector().fit(s)
+    # the target of a pure scale bias is linear in the VO's own estimate: linear removes nearly all of it
+    resid = np.abs(lin.predict(s.xi_vo) - s.xi_target).mean()
+    assert resid < 0.05 * np.abs(s.xi_target - s.xi_target.mean(0)).mean()
+    again = LinearCorrector.from_state(lin.state())
+    np.testing.assert_array_equal(again.predict(s.xi_vo), lin.predict(s.xi_vo))
+    with pytest.raises(ValueError, match="need >= 7"):
+        LinearCorrector().fit(s.subset(slice(0, 5)))
+
+
+@pytest.mark.parametrize("target, dim", [("pose", 6), ("rotation", 3), ("yaw", 1)])
+def test_small_dpcnet_shapes_and_starts_at_the_identity(target, dim):
+    torch.manual_seed(0)
+    net = DPCNet("small", in_channels=6 if target == "pose" else 3, target=target)
+    assert n_parameters(net) <= 1_000_000
+    x = torch.randn(3, 2, net.in_channels, *net.input_size)
+    out = net(x)
+    assert out.shape == (3, dim) and torch.equal(out, torch.zeros(3, dim))
+    with pytest.raises(ValueError, match="expects images"):
+        net(torch.randn(3, 2, net.in_channels, 40, 160))
+    res = DPCNet("small", 6, "pose", residual_dim=6)
+    assert torch.equal(res(x if x.shape[2] == 6 else torch.randn(3, 2, 6, 48, 160), torch.randn(3, 6)),
+                       torch.zeros(3, 6))
+
+
+@pytest.mark.slow
+def test_paper_dpcnet_has_the_authors_layers():
+    net = DPCNet("paper", in_channels=6, target="pose")
+    assert abs(n_parameters(net) - 196e6) < 1e6  # about 196 M parameters
+    assert net.feature_shape == (6, 1, 2)  # a final 1x2 convolution on a 120x400 input
+    with torch.no_grad():
+        out = net(torch.randn(1, 2, 6, 120, 400))
+    assert out.shape == (1, 6) and torch.equal(out, torch.zeros(1, 6))
+
+
+def _fake_data(rng, seq_id, m=60, bias=1.03):
+    gt, vo = _drive(rng, m, bias=bias, noise=0.002)
+    frames = rng.integers(0, 256, (m, 2, 48, 160, 3), dtype=np.uint8)
+    return SequenceData(seq_id, gt, vo, frames)
+
+
+def _config(**kw):
+    base = dict(model="dpcnet", epochs=2, batch_size=16, dps=(3, 4, 5), camera="colour", seed=3)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.mark.slow
+def test_training_keeps_the_best_epoch_and_beats_the_identity(rng, tmp_path):
+    torch.set_num_threads(2)
+    train = [_fake_data(rng, "00"), _fake_data(rng, "01")]
+    val = [_fake_data(rng, "02")]
+    out = tmp_path / "m.pt"
+    payload = train_network(train, val, _config(epochs=3, lr=3e-3), out=out, progress=lambda m: None)
+    hist = payload["history"]
+    assert [h["epoch"] for h in hist] == [0, 1, 2, 3]
+    assert payload["best_val_loss"] == min(h["val_loss"] for h in hist)
+    # a constant 3 % scale bias is learnable from the biases alone: better than the identity
+    assert payload["best_val_loss"] < 0.5 * hist[0]["val_loss"]
+    saved = load_checkpoint(out)
+    assert saved["best_epoch"] == payload["best_epoch"] and np.asarray(saved["covariance"]).shape == (6, 6)
+    for key in ("state", "net_config", "normalisation", "data_fingerprint", "epoch", "camera", "size"):
+        assert key in saved
+
+
+@pytest.mark.slow
+def test_same_seed_same_model_and_resume_continues(rng, tmp_path):
+    torch.set_num_threads(2)
+    train = [_fake_data(rng, "00", m=40)]
+    val = [_fake_data(rng, "01", m=30)]
+    a = train_network(train, val, _config(epochs=2), out=tmp_path / "a.pt", progress=lambda m: None)
+    b = train_network(train, val, _config(epochs=2), out=tmp_path / "b.pt", progress=lambda m: None)
+    for k in a["state"]:
+        assert torch.equal(a["state"][k], b["state"][k]), k
+    # an interrupted run (1 epoch) resumed to 2 epochs gives the uninterrupted history
+    train_network(train, val, _config(epochs=1), out=tmp_path / "c.pt", progress=lambda m: None)
+    c = train_network(train, val, _config(epochs=2), out=tmp_path / "c.pt", resume=True, progress=lambda m: None)
+    assert [h["epoch"] for h in c["history"]] == [0, 1, 2]
+    np.testing.assert_allclose([h["val_loss"] for h in c["history"]], [h["val_loss"] for h in a["history"]],
+                               rtol=1e-5)
+
+
+def test_residual_model_starts_as_the_linear_corrector(rng):
+    from dpclite.learning.correct import LoadedCorrector
+
+    train = [_fake_data(rng, "00", m=20)]
+    val = [_fake_data(rng, "01", m=20)]
+    payload = train_network(train, val, _config(model="dpcnet-residual", epochs=1, lr=1e-12),
+                            progress=lambda m: None)
+    s = val[0].samples((4,), "nonoverlapping")
+    lin = LinearCorrector.from_state(payload["linear"])
+    got = LoadedCorrector(payload).predict(s, {"01": val[0].frames})
+    np.testing.assert_allclose(got, lin.predict(s.xi_vo), atol=1e-6)
+
+
+def test_a_nan_loss_stops_training_and_keeps_the_checkpoint(rng, tmp_path, monkeypatch):
+    from dpclite.learning import corrector
+
+    train = [_fake_data(rng, "00", m=20)]
+    val = [_fake_data(rng, "01", m=20)]
+    out = tmp_path / "m.pt"
+    train_network(train, val, _config(epochs=1), out=out, progress=lambda m: None)
+    before = out.read_bytes()
+    real, calls = corrector.loss_value, []
+
+    def poisoned(*args):  # call 1 is the untrained validation batch; call 5 the fourth training batch
+        calls.append(1)
+        loss = real(*args)
+        return loss * float("nan") if len(calls) == 5 else loss
+
+    monkeypatch.setattr(corrector, "loss_value", poisoned)
+    with pytest.raises(TrainingError, match=r"epoch 1, training batch 4: the loss is nan"):
+        train_network(train, val, _config(epochs=1), out=out, progress=lambda m: None)
+    assert out.read_bytes() == before
+
+
+def test_too_few_samples_is_a_clear_error(rng):
+    train = [_fake_data(rng, "00", m=6)]
+    val = [_fake_data(rng, "01", m=6)]
+    with pytest.raises(ValueError, match="samples"):
+        train_network(train, val, _config(dps=(5,), val_dp=5), progress=lambda m: None)
