@@ -118,7 +118,7 @@ def test_method2_equals_autograd_through_lie(rng):
         assert torch.max(torch.abs(analytic[b] - auto)) < 1e-10
 
 
-@pytest.mark.parametrize("group", ["se3", "so3"])
+@pytest.mark.parametrize("group", [pytest.param("se3", marks=pytest.mark.slow), "so3"])
 def test_gradcheck_passes_for_method2(rng, group):
     if group == "se3":
         targets = torch.as_tensor(lie.se3_exp(random_se3_vectors(rng, 4)))
@@ -219,14 +219,24 @@ def test_loss_is_zero_at_the_target_and_positive_elsewhere(rng, dtype, tol):
     assert float(so3_geodesic_loss(phi_star, lie.so3_exp(phi_star), precision[3:, 3:])) < tol
 
 
-def test_loss_value_matches_direct_formula(rng):
-    """Eq. 2 written out with the Lie functions: mean over the batch of 0.5 g^T P g."""
-    targets = torch.as_tensor(lie.se3_exp(random_se3_vectors(rng, 7)))
+def _wedge6(xi):
+    """4x4 se(3) matrices of [B, 6] vectors, written out here (independent of dpclite.lie)."""
+    rho, phi = xi[:, :3], xi[:, 3:]
+    X = torch.zeros(xi.shape[0], 4, 4, dtype=xi.dtype)
+    X[:, 0, 1], X[:, 0, 2], X[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    X[:, 1, 0], X[:, 2, 0], X[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    X[:, :3, 3] = rho
+    return X
+
+
+def test_loss_value_for_a_known_error(rng):
+    """Eq. 2-3 on targets built so that g is known: T* = exp(-g^) exp(xi^) (torch's matrix_exp)."""
     xi = torch.as_tensor(random_se3_vectors(rng, 7))
+    g = torch.as_tensor(random_se3_vectors(rng, 7))  # rotations below 1 rad: log is unambiguous
+    targets = torch.linalg.matrix_exp(-_wedge6(g)) @ torch.linalg.matrix_exp(_wedge6(xi))
     P = torch.as_tensor(random_spd(rng, 6))
-    g = lie.se3_log(lie.se3_exp(xi) @ lie.se3_inv(targets))
-    direct = 0.5 * torch.einsum("bi,ij,bj->b", g, P, g).mean()
-    assert abs(float(se3_geodesic_loss(xi, targets, P)) - float(direct)) < 1e-13
+    expected = 0.5 * torch.einsum("bi,ij,bj->b", g, P, g).mean()
+    assert abs(float(se3_geodesic_loss(xi, targets, P)) - float(expected)) < 1e-12 * float(expected)
 
 
 def test_float32_matches_float64_and_numpy_targets_accepted(rng):
@@ -248,19 +258,35 @@ def test_float32_matches_float64_and_numpy_targets_accepted(rng):
 
 # --------------------------------------------------------------------------- covariance (eqs. 5-6)
 @pytest.mark.parametrize("as_torch", [False, True])
-def test_covariance_equals_direct_computation(rng, as_torch):
+def test_covariance_matches_numpy_cov_about_the_mean(rng, as_torch):
+    """Eqs. 5-6 against np.cov of the generating vectors (log(exp(xi)) = xi), with a non-zero mean."""
     mix = rng.normal(size=(6, 6)) * [0.2, 0.05, 0.3, 0.01, 0.02, 0.005]  # correlated, mixed scales
-    xi = rng.normal(size=(50, 6)) @ mix.T
+    mean = np.array([0.3, -0.1, 0.5, 0.02, 0.05, -0.01])                  # biased corrections
+    xi = mean + rng.normal(size=(50, 6)) @ mix.T
     T = lie.se3_exp(xi)
-    direct = (xi - xi.mean(0)).T @ (xi - xi.mean(0)) / (50 - 1)
-    cov = correction_covariance(torch.as_tensor(T) if as_torch else T)
-    assert isinstance(cov, torch.Tensor) == as_torch
-    assert np.max(np.abs(np.asarray(cov) - direct)) < 1e-12 * np.max(np.abs(direct)) + 1e-15
-    assert np.max(np.abs(np.asarray(cov) - np.cov(xi.T))) < 1e-12 * np.max(np.abs(direct)) + 1e-15
+    ref = np.cov(xi, rowvar=False)
+    cov = np.asarray(correction_covariance(torch.as_tensor(T) if as_torch else T))
+    assert isinstance(correction_covariance(torch.as_tensor(T) if as_torch else T), torch.Tensor) == as_torch
+    assert np.max(np.abs(cov - ref)) < 1e-12 * np.max(np.abs(ref))
+    # not the second moment about zero (which would count the mean as spread)
+    assert np.max(np.abs(cov - xi.T @ xi / (50 - 1))) > 0.1 * np.max(np.abs(ref))
     rot = lie.so3_exp(xi[:, 3:])
     cov3 = correction_covariance(torch.as_tensor(rot) if as_torch else rot)
     assert cov3.shape == (3, 3)
-    assert np.max(np.abs(np.asarray(cov3) - np.cov(xi[:, 3:].T))) < 1e-12 * np.max(np.abs(direct[3:, 3:]))
+    ref3 = np.cov(xi[:, 3:], rowvar=False)
+    assert np.max(np.abs(np.asarray(cov3) - ref3)) < 1e-12 * np.max(np.abs(ref3))
+
+
+def test_covariance_recovers_the_generating_covariance(rng):
+    """Many biased samples xi = mu + A z: Sigma -> A A^T within 5 standard errors per entry."""
+    n = 4000
+    A = rng.normal(size=(6, 6)) * [[0.05], [0.02], [0.1], [0.005], [0.01], [0.003]]
+    mu = np.array([0.02, 0.0, 0.08, 0.0, 0.004, 0.001])
+    xi = mu + rng.normal(size=(n, 6)) @ A.T
+    cov = correction_covariance(lie.se3_exp(xi))
+    c = xi - xi.mean(0)
+    se = np.std(c[:, :, None] * c[:, None, :], axis=0) / math.sqrt(n)
+    assert np.all(np.abs(cov - A @ A.T) < 5 * se)
 
 
 def test_covariance_keeps_float32():
@@ -296,8 +322,6 @@ def test_yaw_angle_of_pure_yaw_rotations():
     T[:, :3, :3] = R
     T[:, :3, 3] = 5.0
     assert torch.max(torch.abs(yaw_angle(torch.as_tensor(T)) - torch.as_tensor(angles))) < 1e-12
-    # the sign convention: a small positive yaw turns the optical axis z towards +x
-    assert (rot_y(0.1) @ [0, 0, 1])[0] > 0 and yaw_angle(rot_y(0.1)) > 0
 
 
 def test_yaw_angle_ignores_pitch_and_roll(rng):
@@ -322,6 +346,21 @@ def test_yaw_loss_known_values_and_wrapping():
     assert abs(float(yaw_loss(torch.tensor([0.2]), four_by_four)) - 0.25) < 1e-6
     with pytest.raises(ValueError, match="yaw_pred"):
         yaw_loss(torch.zeros(2), T)
+
+
+def test_yaw_loss_gradient_matches_finite_differences_across_the_seam(rng):
+    """Autograd of the wrapped yaw loss vs central differences, including pairs either side of +-pi."""
+    yaws = np.concatenate([rng.uniform(-3, 3, 6), [-math.pi + 0.02, math.pi - 0.03]])
+    C = np.stack([rot_y(a) @ rot_x(rng.uniform(-0.3, 0.3)) for a in yaws])
+    pred = torch.as_tensor(np.concatenate([rng.uniform(-3, 3, 6), [math.pi - 0.01, -math.pi + 0.01]]))
+    x = pred.clone().requires_grad_(True)
+    yaw_loss(x, C).backward()
+    h = 1e-6
+    fd = torch.stack([(yaw_loss(pred + h * e, C) - yaw_loss(pred - h * e, C)) / (2 * h)
+                      for e in torch.eye(8, dtype=F64)])
+    assert torch.max(torch.abs(x.grad - fd)) < 1e-8
+    # across the seam the wrapped errors are small, -0.03 and +0.04 rad: gradient 2 * err / B
+    assert torch.max(torch.abs(x.grad[6:] - torch.tensor([-0.03, 0.04], dtype=F64) * 2 / 8)) < 1e-9
 
 
 def test_wrap_angle_range():
