@@ -190,3 +190,49 @@ def test_too_few_samples_is_a_clear_error(rng):
     val = [_fake_data(rng, "01", m=6)]
     with pytest.raises(ValueError, match="samples"):
         train_network(train, val, _config(dps=(5,), val_dp=5), progress=lambda m: None)
+
+
+@pytest.fixture(scope="module")
+def tiny_world(tmp_path_factory):
+    """Three 40-frame synthetic sequences (gray pair only), built once for the CLI tests."""
+    from dpclite.sim import synthetic_dataset
+
+    root = tmp_path_factory.mktemp("world") / "w"
+    return synthetic_dataset("small", root=root, n_sequences=3, n_frames=40, colour=False)
+
+
+@pytest.mark.slow
+def test_train_and_correct_from_the_command_line(tiny_world, tmp_path, capsys, monkeypatch):
+    from dpclite.__main__ import main
+    from dpclite.datasets.kitti import read_poses
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    root = str(tiny_world)
+    lin, net = tmp_path / "lin.pt", tmp_path / "net.pt"
+    assert main(["train", "--data", root, "--train", "00", "--val", "01", "--model", "linear", "--out", str(lin)]) == 0
+    assert main(["train", "--data", root, "--train", "00", "--val", "01", "--camera", "gray", "--epochs", "1",
+                 "--out", str(net)]) == 0
+    capsys.readouterr()
+    for model in (lin, net):
+        for fuse in ("none", "posegraph"):
+            out, stats = tmp_path / f"{model.stem}_{fuse}.txt", tmp_path / f"{model.stem}_{fuse}.json"
+            assert main(["correct", "--data", root, "--sequence", "02", "--model", str(model), "--fuse", fuse,
+                         "--out", str(out), "--stats", str(stats)]) == 0
+            poses = read_poses(out)
+            assert poses.shape == (40, 4, 4) and np.allclose(poses[0], np.eye(4))
+            import json
+
+            windows = json.loads(stats.read_text())["windows"]
+            assert [w["start"] for w in windows] == list(range(0, 36, 4)) and len(windows[0]["xi"]) == 6
+    capsys.readouterr()
+    # bad input: one line, exit code 2
+    for argv, needle in ((["correct", "--data", root, "--sequence", "07", "--model", str(net), "--out", "x.txt"], "07"),
+                         (["correct", "--data", root, "--sequence", "02", "--model", str(net), "--camera", "colour",
+                           "--out", "x.txt"], "gray"),
+                         (["correct", "--data", root, "--sequence", "02", "--model", str(tmp_path / "none.pt"),
+                           "--out", "x.txt"], "none.pt"),
+                         (["train", "--data", root, "--train", "00", "--val", "01", "--dp", "45", "--epochs", "1",
+                           "--camera", "gray", "--out", str(tmp_path / "z.pt")], "samples")):
+        assert main(argv) == 2, argv
+        last = capsys.readouterr().err.strip().splitlines()[-1]  # progress lines may come first
+        assert last.startswith("dpclite ") and "error" in last and needle in last, last

@@ -117,6 +117,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default=None, help="network input HxW (default: the model's; another is an error)")
     parser.add_argument("--fuse", default="posegraph", choices=["posegraph", "none"],
                         help="pose-graph relaxation (eqs. 21-25) or the authors' replacement scheme")
+    parser.add_argument("--sigma-v", default="vo", choices=["vo", "training"],
+                        help="pose-graph VO covariances: the VO's own (default) or its training-set error spread")
     parser.add_argument("--out", required=True, type=Path, metavar="CORRECTED.txt", help="KITTI-format poses")
     parser.add_argument("--stats", default=None, type=Path, metavar="STATS.json", help="every window's predicted xi")
 
@@ -134,10 +136,12 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--camera {args.camera}: {args.model} was trained on the {camera} images")
     if args.size is not None and corrector.sees_images and parse_hw(args.size) != tuple(size):
         raise ValueError(f"--size {args.size}: {args.model} was trained on {size[0]}x{size[1]} images")
-    data = load_sequence(args.data, args.sequence, camera, tuple(size), progress=True)
+    data = load_sequence(args.data, args.sequence, camera if corrector.sees_images else None, tuple(size),
+                         progress=True)
     samples = data.samples((args.dp,), "nonoverlapping")
-    xi = corrector.predict(samples, {data.seq_id: data.frames})
-    sigma_v, sigma_c = fusion_covariances(corrector, data) if args.fuse == "posegraph" else (None, None)
+    xi = corrector.predict(samples, {data.seq_id: data.frames} if corrector.sees_images else None)
+    sigma_v, sigma_c = (fusion_covariances(corrector, data, args.sigma_v) if args.fuse == "posegraph"
+                        else (None, None))
     poses = apply_corrections(data.vo, samples.start, args.dp, xi, args.fuse, sigma_v, sigma_c)
     write_poses(args.out, poses)
     if args.stats:
@@ -150,14 +154,33 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def fusion_covariances(corrector: LoadedCorrector, data):
-    """Sigma_v and Sigma_c of the pose graph: the VO's own covariances (when it gives them)
-    and the model's stored validation residual covariance (else its target covariance)."""
-    sigma_v = data.vo_covariances
+BRIDGED_VARIANCE = 1.0  # m^2 / rad^2: a VO motion without a covariance (bridged frame) is barely trusted
+
+
+def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "vo"):
+    """Sigma_v (eq. 23) and Sigma_c (eq. 24) of the pose graph, measured rather than guessed.
+
+    ``sigma_v="vo"``: the VO's own per-frame covariances (inverse Gauss-Newton Hessian scaled
+    by the residual variance); frames without one (the first, bridged ones) get
+    ``BRIDGED_VARIANCE`` on the diagonal. ``"training"``: the spread of the VO's frame-to-frame
+    errors on the training sequences (stored with the model). Sigma_c: the second moment of
+    the corrector's residuals on the validation sequence (stored with the model; the
+    training targets' covariance when the validation set was too small).
+    """
     p = corrector.payload
-    sigma_c = p.get("residual_covariance") or p.get("covariance")
-    if sigma_v is None or sigma_c is None:
-        raise ValueError(f"{corrector.source}: no covariances for the pose graph (VO covariances "
-                         f"{'present' if sigma_v is not None else 'missing'}, correction covariance "
-                         f"{'present' if sigma_c is not None else 'missing'}); use --fuse none")
-    return sigma_v, np.asarray(sigma_c)
+    if sigma_v == "vo":
+        if data.vo_covariances is None:
+            raise ValueError(f"sequence {data.seq_id}: the VO gave no covariances; use --sigma-v training")
+        sv = np.array(data.vo_covariances[1:], dtype=np.float64)
+        bad = ~np.isfinite(sv).all(axis=(1, 2))
+        sv[bad] = BRIDGED_VARIANCE * np.eye(6)
+    elif sigma_v == "training":
+        if p.get("vo_error_covariance") is None:
+            raise ValueError(f"{corrector.source}: no training VO error covariance stored; use --sigma-v vo")
+        sv = np.asarray(p["vo_error_covariance"])
+    else:
+        raise ValueError(f"--sigma-v must be vo or training, got {sigma_v!r}")
+    sc = p.get("residual_covariance") or p.get("covariance")
+    if sc is None:
+        raise ValueError(f"{corrector.source}: no correction covariance stored; use --fuse none")
+    return sv, np.asarray(sc)

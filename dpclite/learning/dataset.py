@@ -30,16 +30,17 @@ class SequenceData:
     seq_id: str
     gt: np.ndarray
     vo: np.ndarray
-    frames: np.ndarray
+    frames: np.ndarray | None
     vo_covariances: np.ndarray | None = None
 
     def samples(self, dps, windows: str) -> CorrectionSamples:
         return correction_samples(self.gt, self.vo, dps, windows, seq_id=self.seq_id)
 
 
-def load_sequence(root, seq_id: str, camera: str = "colour", size: tuple[int, int] = (48, 160),
+def load_sequence(root, seq_id: str, camera: str | None = "colour", size: tuple[int, int] = (48, 160),
                   vo_camera: str = "gray", progress: bool = True) -> SequenceData:
-    """Ground truth, the (cached) S-VO over every frame with images, and the resized frames."""
+    """Ground truth, the (cached) S-VO over every frame with images, and the resized frames
+    of the ``camera`` pair (none with ``camera=None``: a blind corrector needs no image)."""
     from dpclite.datasets.kitti import Sequence
     from dpclite.geometry.trajectory import select_frames
     from dpclite.learning.images import resized_frames
@@ -49,14 +50,15 @@ def load_sequence(root, seq_id: str, camera: str = "colour", size: tuple[int, in
     if seq.poses is None:
         raise FileNotFoundError(f"{seq.root / 'poses' / (seq.seq_id + '.txt')}: missing ground truth; "
                                 f"sequence {seq.seq_id} cannot give correction targets")
-    frames = resized_frames(seq, camera, size, progress=progress)
+    frames = None if camera is None else resized_frames(seq, camera, size, progress=progress)
     from dpclite.odometry.stereo_camera import camera_indices
 
     n_vo = seq.frames_available(camera_indices(vo_camera)[0])
-    m = min(len(frames), n_vo, len(seq.poses))
+    m = min(n_vo, len(seq.poses), n_vo if frames is None else len(frames))
     res = run_vo(seq, (0, m), vo_camera, cache=True, progress=progress)
     cov = getattr(res, "covariances", None)
-    return SequenceData(seq.seq_id, select_frames(seq.poses, 0, m), np.asarray(res.poses), frames[:m],
+    return SequenceData(seq.seq_id, select_frames(seq.poses, 0, m), np.asarray(res.poses),
+                        None if frames is None else frames[:m],
                         None if cov is None else np.asarray(cov))
 
 

@@ -107,13 +107,43 @@ def load_checkpoint(path: Path) -> dict:
     return payload
 
 
-def fit_blind(kind: str, train_samples, config: TrainConfig) -> dict:
+def residual_covariance(xi_pred: np.ndarray, T_target: np.ndarray) -> np.ndarray | None:
+    """``E[g g^T]`` of the corrected residuals ``g = log(exp(xi^) T*^-1)`` (eq. 3) over validation
+    samples: the pose graph's Sigma_c (eq. 24). None with fewer than 7 samples (not invertible)."""
+    from dpclite.geometry.lie import se3_exp, se3_inv, se3_log
+
+    if len(xi_pred) < 7:
+        return None
+    g = np.asarray(se3_log(np.asarray(se3_exp(xi_pred)) @ se3_inv(T_target), check=False))
+    return (g.T @ g / len(g)).tolist()
+
+
+def vo_error_covariance(data: list) -> list:
+    """Covariance (second moment) of the VO's frame-to-frame errors ``log(T_{i,i+1} That_{i,i+1}^-1)``
+    over training sequences: the alternative Sigma_v of the pose graph (eq. 23)."""
+    from dpclite.learning.targets import CorrectionSamples
+
+    s = CorrectionSamples.concatenate([d.samples((1,), "all") for d in data])
+    return (s.xi_target.T @ s.xi_target / len(s)).tolist()
+
+
+def fit_blind(kind: str, train_samples, config: TrainConfig, val_samples=None) -> dict:
     """Fit ``constant`` or ``linear``: a checkpoint payload."""
     from dpclite.learning.baselines import BLIND
 
     corrector = BLIND[kind]().fit(train_samples)
+    resid = None if val_samples is None else residual_covariance(corrector.predict(val_samples.xi_vo),
+                                                                 val_samples.T_target)
     return dict(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, kind=kind, target="pose",
-                state=corrector.state(), config=_config_dict(config), n_train=len(train_samples))
+                state=corrector.state(), config=_config_dict(config), n_train=len(train_samples),
+                residual_covariance=resid,
+                covariance=np.asarray(_target_covariance(train_samples)).tolist())
+
+
+def _target_covariance(samples):
+    from dpclite.learning.targets import target_covariance
+
+    return target_covariance(samples)
 
 
 def _config_dict(config: TrainConfig) -> dict:
@@ -243,8 +273,15 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
             save_checkpoint(last_path, {**payload, "last_state": model.state_dict(), "optimiser": optimiser.state_dict(),
                                         "torch_rng": torch.get_rng_state(), "numpy_rng": rng.bit_generator.state,
                                         "best": best})
-    return _payload(config, target, model, best, norm, scale, linear, covariance, fingerprint, history,
-                    config.epochs, len(train), len(val))
+    final = _payload(config, target, model, best, norm, scale, linear, covariance, fingerprint, history,
+                     config.epochs, len(train), len(val))
+    from dpclite.learning.correct import LoadedCorrector
+
+    final["residual_covariance"] = residual_covariance(LoadedCorrector(final).predict(val, frames), val.T_target)
+    final["vo_error_covariance"] = vo_error_covariance(train_data)
+    if out is not None:
+        save_checkpoint(out, final)
+    return final
 
 
 def _exp_xi(xi: np.ndarray) -> np.ndarray:
@@ -324,11 +361,16 @@ def train_from_data(root, train_ids, val_ids, config: TrainConfig, out: Path | N
     if overlap:
         raise ValueError(f"sequence(s) {', '.join(overlap)} are both in --train and --val")
     size = config.size or PRESETS[config.preset].input_size
-    load = lambda s: load_sequence(root, s, config.camera, size, progress=False)  # noqa: E731
+    camera = None if config.model in ("constant", "linear") else config.camera
+    load = lambda s: load_sequence(root, s, camera, size, progress=False)  # noqa: E731
     progress(f"loading {len(train_ids) + len(val_ids)} sequence(s) from {root} (S-VO and resized frames, cached)")
     train_data = [load(s) for s in train_ids]
     val_data = [load(s) for s in val_ids]
     if config.model in ("constant", "linear"):
         samples = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
-        return fit_blind(config.model, samples, config)
+        val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping")
+                                            for d in val_data])
+        payload = fit_blind(config.model, samples, config, val)
+        payload["vo_error_covariance"] = vo_error_covariance(train_data)
+        return payload
     return train_network(train_data, val_data, config, out=out, resume=resume, progress=progress)
