@@ -10,6 +10,10 @@ One subpackage per part of the pipeline, each module one concept that names the 
   (``distortion``, chapter 4).
 - ``dpclite.odometry``: the stereo camera model, features and the S-VO (``stereo_camera``,
   ``stereo_features``, ``vo``, chapter 5).
+- ``dpclite.learning`` also holds the learning half: correction targets (``targets``, eq. 1),
+  the blind correctors (``baselines``), DPC-Net (``dpcnet``, figure 2), its inputs
+  (``images``, ``dataset``), training (``train``) and correction (``correct``).
+- ``dpclite.fusion``: pose-graph relaxation of corrections with the VO (``posegraph``, eqs. 21-25).
 - ``dpclite.evaluation``: trajectory metrics and the ``evaluate`` command (``metrics``,
   ``evaluate``, chapter 3).
 - top level: the command line (``__main__``, ``cli``), content fingerprints for caches
