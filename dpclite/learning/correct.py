@@ -106,6 +106,19 @@ def apply_corrections(vo_poses: np.ndarray, starts: np.ndarray, dp: int, xi: np.
     raise ValueError(f"--fuse must be posegraph or none, got {fuse!r}")
 
 
+def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "posegraph", sigma_v: str = "vo"):
+    """Correct one sequence (a :class:`dpclite.learning.dataset.SequenceData`; its frames must
+    be of the model's camera and size when the corrector sees images).
+
+    Returns ``(poses [N, 4, 4], samples, xi [n, 6])``: the corrected trajectory, the test
+    windows (non-overlapping, length ``dp``) and each window's predicted correction.
+    """
+    samples = data.samples((dp,), "nonoverlapping")
+    xi = corrector.predict(samples, {data.seq_id: data.frames} if corrector.sees_images else None)
+    sv, sc = fusion_covariances(corrector, data, sigma_v) if fuse == "posegraph" else (None, None)
+    return apply_corrections(data.vo, samples.start, dp, xi, fuse, sv, sc), samples, xi
+
+
 # --------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, type=Path, help="dataset root (KITTI layout)")
@@ -138,11 +151,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--size {args.size}: {args.model} was trained on {size[0]}x{size[1]} images")
     data = load_sequence(args.data, args.sequence, camera if corrector.sees_images else None, tuple(size),
                          progress=True)
-    samples = data.samples((args.dp,), "nonoverlapping")
-    xi = corrector.predict(samples, {data.seq_id: data.frames} if corrector.sees_images else None)
-    sigma_v, sigma_c = (fusion_covariances(corrector, data, args.sigma_v) if args.fuse == "posegraph"
-                        else (None, None))
-    poses = apply_corrections(data.vo, samples.start, args.dp, xi, args.fuse, sigma_v, sigma_c)
+    poses, samples, xi = correct_sequence(corrector, data, args.dp, args.fuse, args.sigma_v)
     write_poses(args.out, poses)
     if args.stats:
         args.stats.write_text(json.dumps(dict(model=str(args.model), kind=corrector.kind, target=corrector.target,
