@@ -1,4 +1,4 @@
-"""Tests of dpclite.distortion: eq. 29, its iterative inverse, the image warp and the blank-free crop."""
+"""Tests of dpclite.datasets.distortion: eq. 29, its iterative inverse, the image warp and the blank-free crop."""
 
 from __future__ import annotations
 
@@ -9,22 +9,48 @@ import numpy as np
 import pytest
 
 from dpclite import kitti
-from dpclite.distortion import KAPPA, RadialDistortion, distort_dataset, distort_points, for_camera, undistort_points
+from dpclite.distortion import (KAPPA, RadialDistortion, distort_dataset, distort_points, for_camera, undistort_points,
+                                undistort_points_opencv)
 
 # half-resolution KITTI-06 intrinsics (the synthetic default) and the full-resolution ones
 K_HALF = np.array([[353.5456, 0.0, 300.69365], [0.0, 353.5456, 91.3052], [0.0, 0.0, 1.0]])
 SIZE_HALF = (613, 185)
 K_FULL = np.array([[707.0912, 0.0, 601.8873], [0.0, 707.0912, 183.1104], [0.0, 0.0, 1.0]])
 SIZE_FULL = (1226, 370)
+# a tiny camera with the same field of view (one tenth of the half resolution, pixel centres kept):
+# its maps take milliseconds, for the tests that are about files and errors rather than the warp
+SIZE_TINY = (61, 18)
+K_TINY = np.array([[K_HALF[0, 0] / 10, 0.0, (K_HALF[0, 2] + 0.5) / 10 - 0.5],
+                   [0.0, K_HALF[1, 1] / 10, (K_HALF[1, 2] + 0.5) / 10 - 0.5], [0.0, 0.0, 1.0]])
 
 
 def test_distort_points_is_eq29(rng):
+    """The package against eq. 29 written out component by component (r = sqrt(x_n^2 + y_n^2))
+    and against OpenCV's forward plumb-bob model (cv2.projectPoints, distCoeffs k1, k2, 0, 0, k3)."""
     xn = rng.uniform(-0.9, 0.9, (100, 2))
     k1, k2, k3 = KAPPA
-    r2 = (xn ** 2).sum(1)
-    expected = xn * (1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3)[:, None]
+    x, y = xn[:, 0], xn[:, 1]
+    r = np.sqrt(x ** 2 + y ** 2)
+    factor = 1 + k1 * r ** 2 + k2 * r ** 4 + k3 * r ** 6
+    expected = np.stack([factor * x, factor * y], axis=1)
     np.testing.assert_allclose(distort_points(xn), expected, rtol=0, atol=1e-15)
+    rays = np.column_stack([xn, np.ones(len(xn))])
+    projected, _ = cv2.projectPoints(rays, np.zeros(3), np.zeros(3), np.eye(3), np.array([k1, k2, 0.0, 0.0, k3]))
+    np.testing.assert_allclose(distort_points(xn), projected.reshape(-1, 2), rtol=0, atol=1e-14)
     np.testing.assert_array_equal(distort_points(np.zeros((1, 2))), 0.0)
+
+
+@pytest.mark.parametrize("K,size", [(K_HALF, SIZE_HALF), (K_FULL, SIZE_FULL)])
+def test_undistort_points_agrees_with_opencv(rng, K, size):
+    """Inside the image (every distorted pixel, corners included) the Newton inverse and OpenCV's
+    iterative undistortPoints (COUNT + EPS, 100 iterations, eps 1e-12) agree to 1e-6 px."""
+    W, H = size
+    u = np.concatenate([rng.uniform(-0.5, W - 0.5, 5000), [-0.5, W - 0.5, -0.5, W - 0.5]])
+    v = np.concatenate([rng.uniform(-0.5, H - 0.5, 5000), [-0.5, -0.5, H - 0.5, H - 0.5]])
+    xd = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]], axis=1)
+    ours, reference = undistort_points(xd), undistort_points_opencv(xd)
+    assert np.abs(ours - reference).max() * K[0, 0] < 1e-6
+    assert np.abs(ours - xd).max() * K[0, 0] > 10  # the field is strongly distorted: the check has teeth
 
 
 @pytest.mark.parametrize("K,size", [(K_HALF, SIZE_HALF), (K_FULL, SIZE_FULL)])
@@ -68,6 +94,7 @@ def test_straight_line_bows_as_barrel_distortion_says():
     assert np.abs(bent[0, 1]) > np.abs(bent[16, 1])
 
 
+@pytest.mark.slow
 def test_image_warp_moves_a_line_where_eq29_says():
     """The image-level warp (remap) agrees with eq. 29 on points: a rendered straight line lands
     on the predicted curve, so the maps point in the right direction (not the inverse)."""
@@ -97,6 +124,7 @@ def test_image_warp_moves_a_line_where_eq29_says():
     assert checked >= 15
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("K,size", [(K_HALF, SIZE_HALF), (K_FULL, SIZE_FULL)])
 def test_crop_leaves_no_blank_pixel_and_is_largest(K, size):
     model = for_camera(K, size)
@@ -115,15 +143,15 @@ def test_crop_leaves_no_blank_pixel_and_is_largest(K, size):
 
 
 def test_apply_rejects_wrong_size():
-    model = for_camera(K_HALF, SIZE_HALF)
-    with pytest.raises(ValueError, match="613x185"):
-        model.apply(np.zeros((100, 100), np.uint8))
+    model = for_camera(K_TINY, SIZE_TINY)
+    with pytest.raises(ValueError, match="100x90.*61x18"):
+        model.apply(np.zeros((90, 100), np.uint8))
 
 
 def test_distort_dataset_keeps_layout_and_calibration(tmp_path, rng):
     src = tmp_path / "src"
-    P0 = np.column_stack([K_HALF, np.zeros(3)])
-    P1 = np.column_stack([K_HALF, [-0.537 * K_HALF[0, 0], 0, 0]])
+    P0 = np.column_stack([K_TINY, np.zeros(3)])
+    P1 = np.column_stack([K_TINY, [-0.537 * K_TINY[0, 0], 0, 0]])
     folder = src / "sequences" / "00"
     kitti.write_calib(folder / "calib.txt", {"P0": P0, "P1": P1})
     kitti.write_times(folder / "times.txt", np.arange(3) / 10)
@@ -134,14 +162,14 @@ def test_distort_dataset_keeps_layout_and_calibration(tmp_path, rng):
         (folder / f"image_{cam}").mkdir(parents=True)
         for i in range(3):
             cv2.imwrite(str(folder / f"image_{cam}" / f"{i:06d}.png"),
-                        rng.integers(0, 256, (SIZE_HALF[1], SIZE_HALF[0]), dtype=np.uint8))
+                        rng.integers(0, 256, (SIZE_TINY[1], SIZE_TINY[0]), dtype=np.uint8))
     out = distort_dataset(src, tmp_path / "out")
     seq = kitti.Sequence(out, "00")
     original = kitti.Sequence(src, "00")
-    assert seq.n_frames == 3 and seq.image_size == SIZE_HALF
+    assert seq.n_frames == 3 and seq.image_size == SIZE_TINY
     assert (out / "sequences" / "00" / "calib.txt").read_text() == (folder / "calib.txt").read_text()
     np.testing.assert_array_equal(seq.poses, original.poses)
-    model = for_camera(K_HALF, SIZE_HALF)
+    model = for_camera(K_TINY, SIZE_TINY)
     np.testing.assert_array_equal(seq.image(1, 1), model.apply(original.image(1, 1)))
     # cached: a second call with the same arguments writes nothing
     stamp = (out / "sequences" / "00" / "image_0" / "000000.png").stat().st_mtime_ns

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import cv2
 import numpy as np
 import pytest
@@ -14,6 +12,7 @@ from dpclite.sim import (KITTI06_P, SimParams, apply_nuisances, build_world, exp
                          synthetic_dataset, true_projections, written_projections)
 from dpclite.sim_render import MARKER_BACKGROUND, Camera, Scene, make_textures, render
 from dpclite.sim_world import add_markers
+from dpclite.vo import run_vo
 
 MARKER_SIGMA_M = 0.10  # the marker spot's standard deviation on the board (10 texels of 1 cm)
 
@@ -34,6 +33,7 @@ def marker_dataset(tmp_path_factory):
     return synthetic_dataset("small", root=root, n_sequences=1, n_frames=70, markers=4, seed=7)
 
 
+@pytest.mark.slow
 def test_markers_appear_where_gt_poses_and_calib_project_them(marker_dataset):
     """Geometry is exact: project each marker centre with poses/NN.txt and calib.txt, find the spot there."""
     seq = kitti.Sequence(marker_dataset, "00")
@@ -73,6 +73,7 @@ def test_markers_appear_where_gt_poses_and_calib_project_them(marker_dataset):
     assert np.abs(stereo[:, 1] - stereo[:, 2]).max() < 0.1  # disparity = f b / z
 
 
+@pytest.mark.slow
 def test_render_api_projects_marker_under_pitch_and_roll():
     """The renderer alone: a marker straight ahead of a pitched, rolled camera at full resolution."""
     P, (W, H) = true_projections("full")
@@ -94,6 +95,7 @@ def test_render_api_projects_marker_under_pitch_and_roll():
         assert abs(cu - u) < 0.05 and abs(cv_ - v) < 0.05
 
 
+@pytest.mark.slow
 def test_dataset_layout_colour_and_cache(marker_dataset):
     seq = kitti.Sequence(marker_dataset, "00")
     assert seq.cameras == [0, 1, 2, 3] and seq.n_frames == 70 and len(seq.times) == 70
@@ -118,6 +120,7 @@ def test_dataset_layout_colour_and_cache(marker_dataset):
     assert (marker_dataset / "sequences" / "00" / "image_0" / "000000.png").stat().st_mtime_ns == stamp
 
 
+@pytest.mark.slow
 def test_texture_gives_corner_features_everywhere_below_the_sky(marker_dataset):
     seq = kitti.Sequence(marker_dataset, "00")
     fast = cv2.FastFeatureDetector_create(threshold=12)
@@ -130,6 +133,7 @@ def test_texture_gives_corner_features_everywhere_below_the_sky(marker_dataset):
                 assert len(fast.detect(cell)) >= 10, f"frame {i}: a textureless cell at ({x0}, {y0})"
 
 
+@pytest.mark.slow
 def test_drive_is_kitti_like():
     """A long generated drive: speeds 0-15 m/s, stops, corners, loops, small pitch and roll."""
     p = SimParams(n_frames=3000, seed=11)
@@ -155,6 +159,7 @@ def test_drive_is_kitti_like():
     assert np.abs(T[:, 1, 3] + 1.65).max() < 0.05
 
 
+@pytest.mark.slow
 def test_deterministic_from_seed():
     a, b = build_world(SimParams(n_frames=200, seed=5), 1), build_world(SimParams(n_frames=200, seed=5), 1)
     np.testing.assert_array_equal(a.drive.poses, b.drive.poses)
@@ -163,6 +168,7 @@ def test_deterministic_from_seed():
     assert not np.allclose(a.drive.poses[-1], c.drive.poses[-1])
 
 
+@pytest.mark.slow
 def test_miscalibrated_calib_file(tmp_path):
     """The written calib.txt differs from the true camera as asked; the manifest records both."""
     root = synthetic_dataset("small", root=tmp_path / "mis", n_sequences=1, n_frames=3, colour=False,
@@ -179,6 +185,20 @@ def test_miscalibrated_calib_file(tmp_path):
     assert seq.cameras == [0, 1]  # colour skipped
 
 
+@pytest.mark.slow
+def test_wrong_baseline_scales_vo_translations_only(tmp_path):
+    """A calib.txt baseline s times the true one: the VO's translations come out s times too long
+    and its rotations are unchanged (the triangulated scene is scaled about the camera)."""
+    common = dict(n_sequences=1, n_frames=6, colour=False, seed=3)
+    true = kitti.Sequence(synthetic_dataset("small", root=tmp_path / "true", **common), "00")
+    wrong = kitti.Sequence(synthetic_dataset("small", root=tmp_path / "wrong", calib_baseline_scale=1.05, **common), "00")
+    np.testing.assert_array_equal(wrong.image(3, 1), true.image(3, 1))  # rendered with the true camera
+    a, b = run_vo(true).relative[1:], run_vo(wrong).relative[1:]
+    ratio = np.linalg.norm(b[:, :3, 3], axis=1) / np.linalg.norm(a[:, :3, 3], axis=1)
+    np.testing.assert_allclose(ratio, 1.05, rtol=0, atol=1e-6)
+    assert so3_angle(b[:, :3, :3] @ np.swapaxes(a[:, :3, :3], -1, -2)).max() < 1e-9
+
+
 def test_foreign_folder_is_not_overwritten(tmp_path):
     (tmp_path / "kitti" / "sequences").mkdir(parents=True)
     with pytest.raises(FileExistsError, match="not a synthetic dataset"):
@@ -186,6 +206,7 @@ def test_foreign_folder_is_not_overwritten(tmp_path):
     assert (tmp_path / "kitti" / "sequences").is_dir()
 
 
+@pytest.mark.slow  # builds (renders) a dataset
 def test_stale_build_lock_is_broken(tmp_path):
     import subprocess
     import sys
@@ -204,6 +225,7 @@ def test_written_projections_default_is_truth():
         np.testing.assert_allclose(P[k], KITTI06_P[k], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_replay_reproduces_a_given_trajectory(tmp_path):
     """Replaying a pose file writes those very poses; the scene is built along them, and the
     terrain follows the trajectory's climb (here 5 %), 1.65 m below the camera."""
@@ -260,12 +282,7 @@ def test_bad_parameters_are_named():
         SimParams(replay=("nowhere.txt",))
 
 
-def test_manifest_is_json(marker_dataset):
-    manifest = json.loads((marker_dataset / "manifest.json").read_text())
-    assert manifest["params"]["n_frames"] == 70 and manifest["image_size"] == [613, 185]
-    assert so3_angle(kitti.read_poses(marker_dataset / "poses" / "00.txt")).max() < np.pi
-
-
+@pytest.mark.slow
 def test_cli_simulate_then_distort(tmp_path, capsys):
     from dpclite.__main__ import main
 

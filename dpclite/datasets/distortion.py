@@ -8,7 +8,8 @@ the paper uses ``kappa = (-0.3, 0.2, 0.01)``.
 To *make* a distorted image, every output (distorted) pixel needs the rectified pixel it
 shows, i.e. eq. 29 solved for ``x_n`` given ``x_d``. Both sides scale the same direction,
 so it is a scalar equation in the radius, ``r_d = r (1 + k1 r^2 + k2 r^4 + k3 r^6)``, which
-:func:`undistort_points` solves by Newton's method. The rectified image is then sampled
+:func:`undistort_points` solves by Newton's method (:func:`undistort_points_opencv` is OpenCV's
+fixed-point iteration, the reference it is checked against). The rectified image is then sampled
 bilinearly (``cv2.remap``). Barrel distortion (``k1 < 0``) pulls the picture towards the
 centre and leaves a blank border; :class:`RadialDistortion` finds the largest axis-aligned
 rectangle centred on the principal point that holds no blank pixel and scales it back to
@@ -74,6 +75,28 @@ def undistort_points(xd: np.ndarray, kappa=KAPPA, max_iter: int = 50, tol: float
         raise ValueError(f"Newton's method for eq. 29 did not converge (kappa={tuple(kappa)})")
     scale = np.where(rd > 0, r / np.where(rd > 0, rd, 1.0), 1.0)
     return xd * scale[..., None]
+
+
+def undistort_points_opencv(xd: np.ndarray, kappa=KAPPA, max_iter: int = 100, eps: float = 1e-12) -> np.ndarray:
+    """OpenCV's iterative inverse of eq. 29, a reference for :func:`undistort_points`.
+
+    ``distCoeffs = (k1, k2, 0, 0, k3)`` (no tangential terms), identity camera matrix (the
+    points are normalised coordinates ``[..., 2]``) and the termination criterion
+    ``COUNT + EPS`` with ``max_iter`` and ``eps`` (OpenCV's default runs 5 fixed-point iterations
+    with no convergence test: for the paper's kappa about 0.1 px off in the corners of a full
+    KITTI image). OpenCV 4's ``cv2.undistortPointsIter`` is ``cv2.undistortPoints(..., criteria=)``
+    in OpenCV 5; either is used.
+    """
+    xd = np.asarray(xd, dtype=np.float64)
+    k1, k2, k3 = kappa
+    dist = np.array([k1, k2, 0.0, 0.0, k3], dtype=np.float64)
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, int(max_iter), float(eps))
+    src = np.ascontiguousarray(xd.reshape(-1, 1, 2))
+    if hasattr(cv2, "undistortPointsIter"):
+        out = cv2.undistortPointsIter(src, np.eye(3), dist, None, None, criteria)
+    else:
+        out = cv2.undistortPoints(src, np.eye(3), dist, R=None, P=None, criteria=criteria)
+    return out.reshape(xd.shape)
 
 
 class RadialDistortion:
