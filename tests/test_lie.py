@@ -1,9 +1,11 @@
-"""Tests of dpclite.lie (issue 2, section 2): one template run over SO(3) and SE(3).
+"""Tests of dpclite.geometry.lie (chapter 1): one template run over SO(3) and SE(3).
 
-Every numerical requirement of the issue is a test here: round trips and J J^-1 = I to
-1e-12 in float64 at the awkward angles, left Jacobians against central finite
-differences, float32 against float64 (listed angles and a dense sweep), finite values and
-gradients at 0 and pi, so3_log near pi, bad input, numpy/torch agreement, batching.
+Round trips and J J^-1 = I to 1e-12 in float64 at the awkward angles (0, 1e-9, ..., pi),
+left Jacobians against central finite differences (eq. 8), float32 against float64 (the
+1e-5 requirement on listed angles and a dense sweep, and the eps-sized bounds that
+chapter 1 states on both sides of ``lie.TAYLOR_THRESHOLD``), float32 gradients against
+float64 at small angles, finite values and gradients at 0 and pi, so3_log near pi, bad
+input, numpy/torch agreement and batching.
 """
 
 from __future__ import annotations
@@ -113,14 +115,12 @@ def test_jacobian_times_inverse_is_identity_float64(G, angle, rng):
 
 def finite_difference_jacobians(G, xi, h=1e-5):
     """Central differences of log(exp(xi + h e_k) exp(xi)^-1) (-> J) and of
-    log(exp(h e_k) exp(xi)) (-> J^-1), column by column."""
-    steps = h * np.eye(G.dim)
-    X_inv = G.inv(G.exp(xi))
+    log(exp(h e_k) exp(xi)) (-> J^-1), all columns k in one batch."""
+    steps = h * np.eye(G.dim)  # row k is h e_k
     X = G.exp(xi)
-    J = np.stack([(G.log(G.exp(xi + s) @ X_inv) - G.log(G.exp(xi - s) @ X_inv)) / (2 * h)
-                  for s in steps], axis=-1)
-    J_inv = np.stack([(G.log(G.exp(s) @ X) - G.log(G.exp(-s) @ X)) / (2 * h)
-                      for s in steps], axis=-1)
+    X_inv = G.inv(X)
+    J = (G.log(G.exp(xi + steps) @ X_inv) - G.log(G.exp(xi - steps) @ X_inv)).T / (2 * h)
+    J_inv = (G.log(G.exp(steps) @ X) - G.log(G.exp(-steps) @ X)).T / (2 * h)
     return J, J_inv
 
 
@@ -248,57 +248,197 @@ def test_float32_matches_float64_on_dense_sweep(G, rng):
 # ----------------------------------------------------------------------------- gradients
 
 
-def rotation_at(angle, axis, dtype):
-    return lie.so3_exp(torch.tensor(angle * axis, dtype=torch.float64)).to(dtype)
-
-
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("angle", [0.0, PI - 1e-7, PI])
 def test_values_and_gradients_finite_at_zero_and_pi(dtype, angle):
-    for axis in AXES:
-        phi = torch.tensor(angle * axis, dtype=dtype, requires_grad=True)
-        xi = torch.cat([torch.tensor([0.3, -0.2, 0.5], dtype=dtype), phi])
-        outputs = [lie.so3_exp(phi), lie.so3_left_jacobian(phi), lie.so3_inv_left_jacobian(phi),
-                   lie.se3_exp(xi), lie.se3_left_jacobian(xi), lie.se3_inv_left_jacobian(xi)]
-        for out in outputs:
-            assert torch.isfinite(out).all()
-            weights = torch.linspace(-1, 1, out.numel(), dtype=dtype).reshape(out.shape)
-            (grad,) = torch.autograd.grad((out * weights).sum(), phi)
-            assert torch.isfinite(grad).all()
-        R = rotation_at(angle, axis, dtype).requires_grad_(True)
-        out = lie.so3_log(R)
+    """All four AXES in one batch (each sample's gradient depends on its own input only)."""
+    phi = torch.tensor(angle * AXES, dtype=dtype, requires_grad=True)
+    xi = torch.cat([torch.tensor([[0.3, -0.2, 0.5]], dtype=dtype).expand(len(AXES), 3), phi], dim=-1)
+    outputs = [lie.so3_exp(phi), lie.so3_left_jacobian(phi), lie.so3_inv_left_jacobian(phi),
+               lie.se3_exp(xi), lie.se3_left_jacobian(xi), lie.se3_inv_left_jacobian(xi)]
+    for out in outputs:
         assert torch.isfinite(out).all()
-        (grad,) = torch.autograd.grad((out * torch.tensor([1.0, 2.0, 3.0], dtype=dtype)).sum(), R)
+        weights = torch.linspace(-1, 1, out[0].numel(), dtype=dtype).reshape(out.shape[1:])
+        (grad,) = torch.autograd.grad((out * weights).sum(), phi)
         assert torch.isfinite(grad).all()
-        T = lie.se3_exp(xi.detach()).requires_grad_(True)
-        out = lie.se3_log(T)
-        (grad,) = torch.autograd.grad((out * torch.arange(6, dtype=dtype)).sum(), T)
-        assert torch.isfinite(grad).all()
+    R = lie.so3_exp(torch.tensor(angle * AXES, dtype=torch.float64)).to(dtype).requires_grad_(True)
+    out = lie.so3_log(R)
+    assert torch.isfinite(out).all()
+    (grad,) = torch.autograd.grad((out * torch.tensor([1.0, 2.0, 3.0], dtype=dtype)).sum(), R)
+    assert torch.isfinite(grad).all()
+    T = lie.se3_exp(xi.detach()).requires_grad_(True)
+    out = lie.se3_log(T)
+    (grad,) = torch.autograd.grad((out * torch.arange(6, dtype=dtype)).sum(), T)
+    assert torch.isfinite(grad).all()
 
 
-def weighted_gradient(f, x64, dtype):
+EPS32 = float(np.finfo(np.float32).eps)
+EPS64 = float(np.finfo(np.float64).eps)
+# A float32 gradient entry here is a weighted sum over at most 36 output entries, each a
+# product of O(1) factors that carry a few roundings of eps/2. Measured on 1e-6 .. 3 rad
+# (same float32 input for both dtypes): at most 1.6 eps below 1e-2 rad and 6.5 eps overall
+# (J^-1 near 3 rad), relative to max(1, |g|). 16 eps (1.9e-6) leaves a factor 2.5 over the
+# worst case; a textbook sin(t)/t exponential misses it by up to 1000 eps at small angles.
+GRAD_TOL32 = 16 * EPS32
+
+
+def weighted_gradient(f, x64, dtype, seed=5):
+    """Gradient of ``sum(w * f(x))`` for fixed random weights ``w`` in [-1, 1]."""
     x = torch.tensor(x64, dtype=dtype, requires_grad=True)
     out = f(x)
-    weights = torch.linspace(-1, 1, out[0].numel(), dtype=dtype).reshape(out.shape[1:])
-    (grad,) = torch.autograd.grad((out * weights).sum(), x)
+    w = np.random.default_rng(seed).uniform(-1.0, 1.0, size=tuple(out.shape[1:]))
+    (grad,) = torch.autograd.grad((out * torch.tensor(w, dtype=dtype)).sum(), x)
     return grad.double().numpy()
 
 
+def central_difference_gradient(f, x64, h=1e-6, seed=5):
+    """The same gradient by float64 central differences, one input coordinate at a time
+    (the whole batch at once)."""
+    flat = np.asarray(x64, np.float64).reshape(len(x64), -1)
+    out = f(torch.tensor(x64, dtype=torch.float64))
+    w = np.random.default_rng(seed).uniform(-1.0, 1.0, size=tuple(out.shape[1:]))
+    grad = np.zeros_like(flat)
+    for k in range(flat.shape[1]):
+        step = np.zeros_like(flat)
+        step[:, k] = h
+        plus = f(torch.tensor((flat + step).reshape(x64.shape))).numpy()
+        minus = f(torch.tensor((flat - step).reshape(x64.shape))).numpy()
+        grad[:, k] = ((plus - minus) * w).reshape(len(flat), -1).sum(axis=1) / (2 * h)
+    return grad.reshape(x64.shape)
+
+
+GRADIENT_FUNCTIONS = {
+    "so3_exp": (lambda x: lie.so3_exp(x[..., 3:]), "xi"),
+    "se3_exp": (lie.se3_exp, "xi"),
+    "se3_left_jacobian": (lie.se3_left_jacobian, "xi"),
+    "se3_inv_left_jacobian": (lie.se3_inv_left_jacobian, "xi"),
+    "so3_log": (lambda R: lie.so3_log(R, check=False), "R"),
+    "se3_log": (lambda T: lie.se3_log(T, check=False), "T"),
+}
+
+
+def gradient_inputs(angles, rng):
+    """Float32-representable inputs (so both dtypes see the same numbers): tangents with
+    unit-size rho and the given rotation angles, and their rotations and poses."""
+    d = rng.normal(size=(len(angles), 3))
+    xi = SE3.tangent(np.asarray(angles)[:, None] * d / np.linalg.norm(d, axis=1, keepdims=True), rng)
+    as32 = lambda a: a.astype(np.float32).astype(np.float64)  # noqa: E731
+    return {"xi": as32(xi), "R": as32(lie.so3_exp(xi[:, 3:])), "T": as32(lie.se3_exp(xi))}
+
+
+@pytest.mark.parametrize("name", list(GRADIENT_FUNCTIONS))
+def test_float32_gradients_at_small_angles(name, rng):
+    """Training runs in float32 and corrections are small: autograd in float32 at 1e-6 ..
+    1e-2 rad agrees with float64 to GRAD_TOL32 (relative to max(1, |g|)), and the float64
+    autograd gradient agrees with float64 central differences."""
+    f, kind = GRADIENT_FUNCTIONS[name]
+    x = gradient_inputs(np.geomspace(1e-6, 1e-2, 24), rng)[kind]
+    g32 = weighted_gradient(f, x, torch.float32)
+    g64 = weighted_gradient(f, x, torch.float64)
+    scale = np.maximum(1.0, np.abs(g64).reshape(len(x), -1).max(axis=1))
+    err = np.abs(g32 - g64).reshape(len(x), -1).max(axis=1) / scale
+    assert np.isfinite(g32).all() and err.max() <= GRAD_TOL32, f"{err.max() / EPS32:.1f} eps"
+    # h = 1e-6: truncation ~h^2 = 1e-12, rounding ~eps64 / h = 2e-10 per output entry
+    assert np.abs(central_difference_gradient(f, x) - g64).max() <= 1e-8
+
+
 def test_float32_gradients_match_float64(rng):
-    """Training runs in float32: its gradients (through the series and the closed forms)
-    stay within 1e-5 of float64 on the listed angles and the dense sweep."""
-    angles = np.concatenate([ANGLES, np.geomspace(1e-4, 0.5, 300)])
-    d = rng.normal(size=(angles.size, 3))
-    xi = SE3.tangent(angles[:, None] * d / np.linalg.norm(d, axis=1, keepdims=True), rng)
-    for f in (lie.se3_exp, lie.se3_left_jacobian, lie.se3_inv_left_jacobian,
-              lambda x: lie.so3_exp(x[..., 3:])):
-        err = np.abs(weighted_gradient(f, xi, torch.float32) - weighted_gradient(f, xi, torch.float64))
-        assert np.isfinite(err).all() and err.max() <= 1e-5
-    below_pi = angles < 3.1  # at pi the log jumps between phi and -phi: no gradient to compare
-    T = lie.se3_exp(xi[below_pi])
-    err = np.abs(weighted_gradient(lie.se3_log, T, torch.float32)
-                 - weighted_gradient(lie.se3_log, T, torch.float64))
-    assert err.max() <= 1e-5
+    """The same bound on the listed angles and a sweep through both Taylor thresholds up
+    to 3 rad (the log only below pi, where it is differentiable)."""
+    angles = np.concatenate([ANGLES, np.geomspace(1e-4, 3.0, 200)])
+    inputs = gradient_inputs(angles, rng)
+    below_pi = angles < 3.1
+    for name, (f, kind) in GRADIENT_FUNCTIONS.items():
+        x = inputs[kind] if kind == "xi" else inputs[kind][below_pi]
+        g32 = weighted_gradient(f, x, torch.float32)
+        g64 = weighted_gradient(f, x, torch.float64)
+        scale = np.maximum(1.0, np.abs(g64).reshape(len(x), -1).max(axis=1))
+        err = np.abs(g32 - g64).reshape(len(x), -1).max(axis=1) / scale
+        assert np.isfinite(g32).all() and err.max() <= GRAD_TOL32, f"{name}: {err.max() / EPS32:.1f} eps"
+
+
+# ----------------------------------------------------------------------------- Taylor thresholds
+
+
+def series_reference(xi, n_terms=30):
+    """float64 references from the defining series (accurate to about 1 eps64 up to 1 rad):
+    exp(xi^) = sum (xi^)^n / n! and J(xi) = sum (xi curly-wedge)^n / (n + 1)!."""
+    A, ad = lie.se3_wedge(xi), lie.se3_curly_wedge(xi)
+    E, J = np.broadcast_to(np.eye(4), A.shape).copy(), np.broadcast_to(np.eye(6), ad.shape).copy()
+    tE, tJ = E.copy(), J.copy()
+    for n in range(1, n_terms):
+        tE, tJ = tE @ A / n, tJ @ ad / (n + 1)
+        E, J = E + tE, J + tJ
+    return E, J
+
+
+def stated_bound(angles, dtype):
+    """The bound chapter 1 states: series below the threshold within 2 eps; closed forms
+    above it within 4 eps + 2 eps / theta (the t - sin t cancellation), unit-size rho."""
+    eps = float(np.finfo(dtype).eps)
+    return np.where(angles < lie.TAYLOR_THRESHOLD[np.dtype(dtype).name], 2 * eps, 4 * eps + 2 * eps / angles)
+
+
+def test_taylor_thresholds_are_the_stated_ones():
+    assert lie.TAYLOR_THRESHOLD == {"float32": 0.5, "float64": 0.1}
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_error_within_stated_bound_on_both_sides_of_threshold(dtype, rng):
+    """float32 against float64 on the same float32 input, 1e-4 .. 3 rad; float64 against
+    the series reference, 1e-4 .. 1 rad (one more eps64 for the reference's own error)."""
+    top = 3.0 if dtype == np.float32 else 1.0
+    angles = np.geomspace(1e-4, top, 2000)
+    xi = gradient_inputs(angles, rng)["xi"]
+    thr = lie.TAYLOR_THRESHOLD[np.dtype(dtype).name]
+    assert (angles < thr).sum() > 100 and (angles >= thr).sum() > 100  # both sides sampled
+    if dtype == np.float32:
+        x32 = xi.astype(np.float32)
+        errs = [np.abs(f(x32).astype(np.float64) - f(xi)).max(axis=(-1, -2))
+                for f in (lie.se3_exp, lie.se3_left_jacobian, lie.se3_inv_left_jacobian)]
+        T = lie.se3_exp(xi[angles < 3.1]).astype(np.float32)
+        err_log = np.abs(lie.se3_log(T).astype(np.float64) - lie.se3_log(T.astype(np.float64))).max(-1)
+        assert (err_log <= stated_bound(angles[angles < 3.1], dtype)).all()
+        slack = 0.0
+    else:
+        E, J = series_reference(xi)
+        errs = [np.abs(lie.se3_exp(xi) - E).max(axis=(-1, -2)),
+                np.abs(lie.se3_left_jacobian(xi) - J).max(axis=(-1, -2)),
+                np.abs(lie.se3_inv_left_jacobian(xi) @ J - np.eye(6)).max(axis=(-1, -2))]
+        slack = EPS64
+    for err in errs:
+        assert (err <= stated_bound(angles, dtype) + slack).all()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_series_and_closed_form_join_at_threshold(dtype, rng):
+    """The last representable angle below the threshold uses the series, the first one
+    at it the closed form: the results differ by no more than the stated bound."""
+    thr = dtype(lie.TAYLOR_THRESHOLD[np.dtype(dtype).name])
+    below, above = np.nextafter(thr, dtype(0)), thr
+    direction = np.array([1.0, 0.0, 0.0])  # |phi|^2 = angle^2 exactly: each side stays on its side
+    rho = rng.normal(size=3)
+    rho /= np.linalg.norm(rho)
+    for f in (lie.so3_exp, lie.so3_left_jacobian, lie.so3_inv_left_jacobian,
+              lie.se3_exp, lie.se3_left_jacobian, lie.se3_inv_left_jacobian):
+        outs = []
+        for angle in (below, above):
+            phi = (direction * angle).astype(dtype)
+            x = phi if f.__name__.startswith("so3") else np.concatenate([rho.astype(dtype), phi])
+            outs.append(f(x).astype(np.float64))
+        assert np.abs(outs[0] - outs[1]).max() <= 2 * stated_bound(np.array([float(thr)]), dtype)[0], f.__name__
+
+
+def test_right_jacobian_is_left_jacobian_of_minus_xi(rng):
+    """exp((xi + d)^) ~ exp(xi^) exp((J(-xi) d)^) to second order, and J(xi) = Ad(exp(xi^)) J(-xi)."""
+    xi = rng.normal(size=6)
+    d = rng.normal(size=6)
+    T = lie.se3_exp(xi)
+    assert np.abs(lie.se3_left_jacobian(xi)
+                  - lie.se3_adjoint(T) @ lie.se3_left_jacobian(-xi)).max() <= 1e-12
+    errs = [np.abs(lie.se3_log(lie.se3_inv(T) @ lie.se3_exp(xi + h * d))
+                   - h * lie.se3_left_jacobian(-xi) @ d).max() for h in (1e-3, 1e-4)]
+    assert errs[1] < 0.02 * errs[0]  # second order: a 10x smaller step, a 100x smaller error
 
 
 def test_exact_half_turn_log_gradient_finite():
@@ -307,6 +447,7 @@ def test_exact_half_turn_log_gradient_finite():
     assert torch.isfinite(grad).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", [0.0, 1e-4, 1.0, 2.8])
 def test_gradients_match_gradcheck(scale, rng):
     """Autograd through every branch (series, closed form, near-pi log) is correct."""

@@ -33,8 +33,8 @@ Numerics:
 
 Measured on the 2-core course machine (tests/test_lie.py asserts looser bounds): float32
 within 1.2e-7 of float64 for exp, log and both SE(3) Jacobians on 2000 angles from 1e-4
-to 0.5 rad with unit-size rho; float64 Jacobians within 1.1e-15 of an extended-precision
-series from 1e-6 to 1 rad; ``so3_log`` at pi - 1e-7 within 1e-15 (acos of the trace: 0.1).
+to 0.5 rad with unit-size rho; float64 Jacobians within 4e-15 of an extended-precision
+series from 1e-6 to 1 rad (about 2 eps/theta just above the 0.1 rad threshold, 1.5 eps below); ``so3_log`` at pi - 1e-7 within 1e-15 (acos of the trace: 0.1).
 """
 
 from __future__ import annotations
