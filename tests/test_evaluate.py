@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from dpclite import kitti, metrics
+from dpclite import kitti
 from dpclite.__main__ import main
-from dpclite.evaluate import T_cam_cam0_from_calib
+from dpclite.evaluation import metrics
+from dpclite.evaluation.evaluate import T_cam_cam0_from_calib
 
 REQUIRED_KEYS = ("m_ate_trans_m", "m_ate_rot_deg", "seg_trans_pct", "seg_rot_deg_per_m",
-                 "seg_trans_pct_pooled", "seg_rot_deg_per_m_pooled", "n_segments", "rpe")
+                 "seg_trans_pct_pooled", "seg_rot_deg_per_m_pooled", "seg_step", "n_segments", "rpe")
 
 
 def so3(axis_angle):
@@ -74,6 +75,37 @@ def test_table_output(tmp_path, rng, capsys):
     assert code == 0
     assert "m-ATE" in out and "segment errors" in out and "relative pose errors" in out
     assert "mean of per-length means" in out and "pooled" in out
+    assert "a segment starts every 10 frames, as in the KITTI devkit" in out
+
+
+def test_segment_step_reaches_the_result(tmp_path, rng, capsys):
+    est, gt = drive(rng, 400, speed=1.0, noise=0.01)
+    kitti.write_poses(tmp_path / "gt.txt", gt)
+    kitti.write_poses(tmp_path / "est.txt", est)
+    files = ["--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt"]
+    code, out, _ = run_cli(capsys, *files, "--json")
+    assert code == 0
+    ten = json.loads(out)
+    code, out, _ = run_cli(capsys, *files, "--json", "--segment-step", 1)
+    assert code == 0
+    one = json.loads(out)
+    assert ten["seg_step"] == 10 and one["seg_step"] == 1
+    lib = metrics.evaluate_trajectory(kitti.read_poses(tmp_path / "est.txt"), kitti.read_poses(tmp_path / "gt.txt"),
+                                      step=1)
+    assert one["n_segments"] == lib["n_segments"] > 5 * ten["n_segments"] > 0
+    for key in ("seg_trans_pct", "seg_rot_deg_per_m", "seg_trans_pct_pooled"):
+        assert one[key] == pytest.approx(lib[key], rel=1e-12), key
+    assert one["seg_per_length"]["100"]["n_segments"] == lib["seg_per_length"]["100"]["n_segments"]
+    assert one["m_ate_trans_m"] == pytest.approx(ten["m_ate_trans_m"], rel=1e-12)  # the step touches segments only
+    code, out, _ = run_cli(capsys, *files, "--segment-step", 1)
+    assert code == 0 and "a segment starts every frame, as in the authors' code" in out
+
+
+@pytest.mark.parametrize("bad", ["0", "-2", "1.5", "ten"])
+def test_bad_segment_step_is_one_line(tmp_path, capsys, bad):
+    code, out, err = run_cli(capsys, "--gt", tmp_path / "gt.txt", "--est", tmp_path / "est.txt", f"--segment-step={bad}")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "--segment-step" in err and "positive integer" in err
 
 
 def test_short_sequence_writes_null_not_nan(tmp_path, rng, capsys):

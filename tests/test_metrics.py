@@ -1,8 +1,9 @@
-"""Tests of dpclite.metrics (eqs. 30-32) against analytic cases and an independent reference.
+"""Tests of dpclite.evaluation.metrics (eqs. 30-32) against analytic cases and an independent reference.
 
-The reference below is written from the devkit's description with plain loops and its
+The reference below is written from the devkit's description (and, with ``step=1``, that of
+the authors' utiasSTARS/pyslam ``TrajectoryMetrics.segment_errors``) with plain loops and its
 own small helpers (Rodrigues, inverse by np.linalg.inv, angle from the quaternion); it
-shares no code with dpclite.
+shares no code with dpclite. The trajectory algebra is tested in test_trajectory.py.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from dpclite import metrics
+from dpclite.evaluation import metrics
 
 LENGTHS = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 
@@ -96,11 +97,15 @@ def reference_segments(est, gt, lengths=LENGTHS, step=10):
 
 
 # --------------------------------------------------------------------------- fixtures
-@pytest.fixture
-def drive(rng):
-    """A 3D curvy drive of about 1 km (so the longer lengths fit only early starts) and a drifting estimate."""
+@pytest.fixture(scope="module")
+def drive():
+    """A 3D curvy drive of about 1 km (so the longer lengths fit only early starts) and a drifting estimate.
+
+    Built once per module (tests must not modify the arrays in place)."""
+    rng = np.random.default_rng(20180101)
     gt = curvy_trajectory(rng, 950, speed=1.05)
     est = drifting_estimate(rng, gt)
+    gt.flags.writeable = est.flags.writeable = False
     return est, gt
 
 
@@ -272,12 +277,7 @@ def test_camera_two_conjugation(drive):
     est0, gt = drive
     c2 = np.array([0.06, -0.001, 0.003])  # centre of camera 2 in camera-0 coordinates
     T_c2c0 = pose(np.eye(3), -c2)
-    gt_c2 = metrics.conjugate_into_camera(gt, T_c2c0)
-    # geometric meaning: the position of camera 2 at frame i, in camera 2 at frame 0
-    for i in (0, 100, 700):
-        world = gt[i] @ np.append(c2, 1.0)
-        assert np.allclose(gt_c2[i, :3, 3], (T_c2c0 @ world)[:3], atol=1e-12)
-        assert np.allclose(gt_c2[i, :3, :3], gt[i, :3, :3], atol=1e-12)
+    gt_c2 = np.array([T_c2c0 @ g @ np.linalg.inv(T_c2c0) for g in gt])  # camera 2's true trajectory
     # a perfect camera-2 estimate scores zero only when the ground truth is moved into camera 2
     exact = metrics.evaluate_trajectory(gt_c2, gt, T_cam_cam0=T_c2c0)
     assert exact["m_ate_trans_m"] == pytest.approx(0, abs=1e-9)
@@ -289,17 +289,14 @@ def test_camera_two_conjugation(drive):
 def test_frame_range_rebases_ground_truth(drive):
     est, gt = drive
     a, b = 200, 700
-    sub = metrics.select_frames(gt, a, b)
-    assert np.allclose(sub[0], np.eye(4), atol=1e-12)
-    assert np.allclose(sub[10], np.linalg.inv(gt[a]) @ gt[a + 10], atol=1e-9)
     perfect = np.array([np.linalg.inv(gt[a]) @ g for g in gt[a:b]])
     res = metrics.evaluate_trajectory(perfect, gt, frames=(a, b))
-    assert res["n_frames"] == b - a
+    assert res["n_frames"] == b - a and res["frames"] == [a, b]
     assert res["m_ate_trans_m"] == pytest.approx(0, abs=1e-9)
-    assert res["seg_trans_pct"] == pytest.approx(0, abs=1e-9)
+    assert res["n_segments"] > 0 and res["seg_trans_pct"] == pytest.approx(0, abs=1e-9)
     with pytest.raises(ValueError, match="200:701"):
         metrics.evaluate_trajectory(perfect, gt, frames=(a, b + 1))
-    with pytest.raises(ValueError, match="outside"):
+    with pytest.raises(ValueError, match="beyond the 950 frames"):
         metrics.evaluate_trajectory(perfect, gt, frames=(a, 5000))
 
 
@@ -314,21 +311,52 @@ def test_end_frame_strictly_exceeds_the_length():
     np.testing.assert_allclose(sg["trans_pct"], 2.0 * (sg["length"] + 1) / sg["length"], rtol=1e-9)
 
 
-def test_poses_from_relative_and_back(drive):
-    est, _ = drive
-    rel = [np.linalg.inv(est[i]) @ est[i + 1] for i in range(len(est) - 1)]  # loop reference
-    np.testing.assert_allclose(metrics.relative_from_poses(est), rel, atol=1e-12)
-    back = metrics.poses_from_relative(metrics.relative_from_poses(est))
-    assert back.shape == est.shape
-    np.testing.assert_allclose(back, est, atol=1e-9)
-    # composition order: T_0i = T_0,i-1 T_{i-1,i} (a step forward, then a turn, differs from the reverse)
-    step, turn = pose(np.eye(3), [0, 0, 1.0]), pose(ry(0.5), [0, 0, 0])
-    P = metrics.poses_from_relative(np.array([step, turn, step]))
-    np.testing.assert_allclose(P[3], step @ turn @ step, atol=1e-15)
-    np.testing.assert_allclose(P[3, :3, 3], [math.sin(0.5), 0, 1 + math.cos(0.5)], atol=1e-12)
-    start = pose(ry(0.1), [1.0, 2.0, 3.0])
-    np.testing.assert_allclose(metrics.poses_from_relative(np.array([step]), first=start)[1], start @ step)
-    assert metrics.poses_from_relative(np.zeros((0, 4, 4))).shape == (1, 4, 4)
-    np.testing.assert_array_equal(metrics.poses_from_relative([]), np.eye(4)[None])  # a one-frame VO run
-    with pytest.raises(ValueError, match="relative motions"):
-        metrics.poses_from_relative(est[:, :3, :])
+# --------------------------------------------------------------------------- segment starts
+def test_step_one_agrees_with_reference_and_gives_more_segments(drive):
+    """Step 1 (a start at every frame, the authors' code) against the same independent loops."""
+    est, gt = (x[:450] for x in drive)  # ~480 m: lengths 100-400 m fit, the loops stay quick
+    ten = metrics.segment_errors(est, gt)
+    one = metrics.segment_errors(est, gt, step=1)
+    assert ten["seg_step"] == 10 and one["seg_step"] == 1
+    ref = reference_segments(est, gt, step=1)
+    assert one["n_segments"] == len(ref) > 9 * ten["n_segments"] > 0
+    np.testing.assert_array_equal(one["segments"]["first"], [r[0] for r in ref])
+    np.testing.assert_array_equal(one["segments"]["last"], [r[1] for r in ref])
+    np.testing.assert_allclose(one["segments"]["trans_pct"], [100 * r[3] for r in ref], rtol=0, atol=1e-9)
+    for L in LENGTHS:
+        n1, n10 = one["per_length"][L]["n_segments"], ten["per_length"][L]["n_segments"]
+        assert n1 > n10 or n1 == n10 == 0
+    # step 10's segments are step 1's that start on a multiple of 10
+    keep = one["segments"]["first"] % 10 == 0
+    np.testing.assert_array_equal(one["segments"]["last"][keep], ten["segments"]["last"])
+    np.testing.assert_allclose(one["segments"]["trans_pct"][keep], ten["segments"]["trans_pct"], atol=1e-12)
+
+
+def test_step_does_not_change_a_constant_error():
+    """Straight line at exactly 1 m a frame, every step 2 % long: every segment of length L has the
+    same error 2 (L + 1) / L %, so the per-length means agree whatever the step; the counts do not."""
+    n = 900
+    gt = np.array([pose(np.eye(3), [0, 0, float(i)]) for i in range(n)])
+    est = np.array([pose(np.eye(3), [0, 0, 1.02 * i]) for i in range(n)])
+    res = {step: metrics.evaluate_trajectory(est, gt, step=step) for step in (1, 10, 7)}
+    assert [res[s]["seg_step"] for s in (1, 10, 7)] == [1, 10, 7]
+    assert res[1]["n_segments"] > 5 * res[10]["n_segments"] > 0
+    for L in LENGTHS:
+        key = f"{L:g}"
+        expected = 2.0 * (L + 1) / L
+        for step in (1, 10, 7):
+            assert res[step]["seg_per_length"][key]["trans_pct"] == pytest.approx(expected, rel=1e-9), (step, L)
+        # starts 0, step, 2 step, ... up to the last one with a frame beyond start + L (at start + L + 1)
+        assert res[1]["seg_per_length"][key]["n_segments"] == n - int(L) - 1
+        assert res[10]["seg_per_length"][key]["n_segments"] == len(range(0, n - int(L) - 1, 10))
+    assert res[1]["seg_trans_pct"] == pytest.approx(res[10]["seg_trans_pct"], rel=1e-12)
+
+
+@pytest.mark.parametrize("step", [0, -1, 2.5, True, "10"])
+def test_bad_step_is_refused(step):
+    gt = np.array([pose(np.eye(3), [0, 0, float(i)]) for i in range(150)])
+    est = gt.copy()
+    for fn in (metrics.segment_frames, metrics.segment_errors, metrics.evaluate_trajectory):
+        args = (gt,) if fn is metrics.segment_frames else (est, gt)
+        with pytest.raises(ValueError, match="segment step must be a positive integer"):
+            fn(*args, step=step)

@@ -1,8 +1,10 @@
 """``python -m dpclite evaluate``: score an estimated trajectory against KITTI ground truth.
 
 Prints m-ATE (eq. 30), c-ATE (eq. 31), segment errors (eq. 32) and relative pose errors
-(:mod:`dpclite.metrics`, chapter 3) as a table, or as JSON with ``--json`` (NaN is
+(:mod:`dpclite.evaluation.metrics`, chapter 3) as a table, or as JSON with ``--json`` (NaN is
 written as ``null``). Both files are in KITTI format (12 numbers a line, ``T_0i``).
+``--segment-step N`` starts a segment every N frames: 10 (default) as the KITTI devkit,
+1 as the authors' evaluation code; the JSON's ``seg_step`` and the table say which.
 """
 
 from __future__ import annotations
@@ -10,14 +12,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dpclite.datasets import kitti
 from dpclite.cli import frames_argument, parse_frames  # noqa: F401  (parse_frames: importable here too)
 from dpclite.evaluation import metrics
+
+if TYPE_CHECKING:
+    from dpclite.odometry.vo import VOResult
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,9 +33,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera the estimate is of (default 0); the ground truth is moved into it")
     parser.add_argument("--frames", type=frames_argument, help="the estimate covers ground-truth frames a..b-1 ('a:b', Python slice; "
                                          "'a:' to the end); the ground truth is re-based at frame a")
+    parser.add_argument("--segment-step", type=segment_step_argument, default=metrics.DEFAULT_STEP, metavar="N",
+                        help=f"start a segment every N frames (default {metrics.DEFAULT_STEP}, as the KITTI devkit; "
+                             f"{metrics.AUTHORS_STEP} starts one at every frame, as the authors' evaluation code, "
+                             f"utiasSTARS/pyslam TrajectoryMetrics); reported as seg_step")
     parser.add_argument("--gaps", type=int, nargs="+", default=list(metrics.DEFAULT_GAPS),
                         help="frame gaps of the relative pose errors (default: 1 4)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def segment_step_argument(value: str) -> int:
+    """``type=`` for ``--segment-step``: a positive integer, or argparse's one-line error."""
+    try:
+        return metrics.check_step(int(value))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r}: expected a positive integer number of frames "
+                                         f"({metrics.DEFAULT_STEP}: the KITTI devkit, {metrics.AUTHORS_STEP}: "
+                                         f"every frame, as the authors' code)") from None
 
 
 def T_cam_cam0_from_calib(calib: dict, cam: int, source: str = "calib") -> np.ndarray:
@@ -59,8 +78,20 @@ def _fmt(x, spec=".4f") -> str:
     return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
+def _every(step: int) -> str:
+    return "frame" if step == 1 else f"{step} frames"
+
+
+def _step_source(step: int) -> str:
+    if step == metrics.DEFAULT_STEP:
+        return "as in the KITTI devkit"
+    if step == metrics.AUTHORS_STEP:
+        return "as in the authors' code"
+    return "set by --segment-step"
+
+
 def format_table(res: dict) -> str:
-    """A readable multi-line summary of :func:`dpclite.metrics.evaluate_trajectory`'s dict."""
+    """A readable multi-line summary of :func:`dpclite.evaluation.metrics.evaluate_trajectory`'s dict."""
     rng = res.get("frames")
     where = f" (ground-truth frames {rng[0]}..{rng[1] - 1})" if rng else ""
     cam = f", camera {res['camera']}" if res.get("camera") else ""
@@ -71,7 +102,8 @@ def format_table(res: dict) -> str:
              f"  c-ATE (eq. 31)     translation {_fmt(res['c_ate_trans_m'], '.2f')} m    rotation {_fmt(res['c_ate_rot_deg'], '.2f')} deg"
              "   (summed to the last frame)",
              "",
-             f"segment errors (eq. 32, KITTI devkit; {res['n_segments']} segments)"]
+             f"segment errors (eq. 32; a segment starts every {_every(res['seg_step'])}, "
+             f"{_step_source(res['seg_step'])}; {res['n_segments']} segments)"]
     if res["n_segments"]:
         lines += [f"  mean of per-length means (paper)  translation {_fmt(res['seg_trans_pct'])} %   "
                   f"rotation {_fmt(res['seg_rot_millideg_per_m'])} millideg/m ({_fmt(res['seg_rot_deg_per_m'], '.6f')} deg/m)",
@@ -103,7 +135,9 @@ def run(args: argparse.Namespace) -> dict:
                              f"comes from its projection matrix P{args.camera})")
         T = T_cam_cam0_from_calib(kitti.read_calib(args.calib), args.camera, source=str(args.calib))
     try:
-        res = metrics.evaluate_trajectory(est, gt, frames=frames, T_cam_cam0=T, gaps=tuple(args.gaps))
+        res = metrics.evaluate_trajectory(est, gt, frames=frames, T_cam_cam0=T,
+                                          step=getattr(args, "segment_step", metrics.DEFAULT_STEP),
+                                          gaps=tuple(args.gaps))
     except ValueError as exc:
         raise ValueError(f"--est {args.est} vs --gt {args.gt}: {exc}") from None
     res["camera"] = args.camera

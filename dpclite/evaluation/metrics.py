@@ -1,5 +1,5 @@
 """Trajectory metrics of the paper (section "Evaluation Metrics"): m-ATE (eq. 30),
-c-ATE (eq. 31), segment errors (eq. 32, the KITTI devkit's) and relative pose errors.
+c-ATE (eq. 31), segment errors (eq. 32) and relative pose errors.
 
 Explained in chapter 3 (``notebooks/03_kitti_and_metrics.ipynb``). The trajectory algebra it
 uses (composing, re-basing, selecting frames) is :mod:`dpclite.geometry.trajectory`.
@@ -11,11 +11,22 @@ estimate written ``That_0i``, the ground truth ``T_0i``.
 - Absolute error of frame p: ``E_p = That_0p^-1 T_0p``. Its translational error is
   ``|t(E_p)|`` (= the distance between the estimated and true positions) and its
   rotational error the rotation angle of ``R(E_p)``. This is eq. 30's ``ln(.)`` made
-  concrete as in the authors' evaluation. (Eq. 30 writes ``That_p0^-1 T_p0`` with
-  ``T_p0 = T_0p^-1``: the same rotation angle, but its translation ``t^ - R^ R^T t`` mixes
-  the rotation error into the position error, so it is not used.)
-- Relative error between frames f and l: ``E_fl = (That_0f^-1 That_0l)^-1 (T_0f^-1 T_0l)``,
-  the KITTI devkit's ``pose_error``.
+  concrete as in the authors' evaluation code: utiasSTARS/pyslam, ``pyslam/metrics.py``,
+  class ``TrajectoryMetrics`` (``traj_errors``, ``mean_err``, ``cum_err``), which takes
+  the norm of ``t`` and of ``log R`` of that error pose. (Eq. 30 writes ``That_p0^-1 T_p0``
+  with ``T_p0 = T_0p^-1``: the same rotation angle, but its translation ``t^ - R^ R^T t``
+  mixes the rotation error into the position error, so it is not used.) Eq. 30 averages
+  over p = 1..N, the frames after the origin; ``TrajectoryMetrics.mean_err`` also counts
+  frame 0 (zero error when both start at the same pose), so its mean is smaller by the
+  factor (N-1)/N of an N-pose trajectory.
+- Segment errors (eq. 32): the error pose ``(That_0f^-1 That_0l)^-1 (T_0f^-1 T_0l)`` of
+  each segment, the KITTI devkit's ``pose_error``, divided by the nominal length. The
+  segment starts differ between the two references: the KITTI devkit
+  (``evaluate_odometry.cpp``, ``step_size = 10``) starts a segment every 10 frames, the
+  authors' ``TrajectoryMetrics.segment_errors`` one at every frame. Both end a segment at
+  the first frame whose ground-truth distance from the start exceeds the length. The
+  ``step`` argument picks the spacing (default 10, the devkit's; 1 for the authors');
+  every result says which it used (``seg_step``).
 - Rotation angles come from ``dpclite.lie.so3_angle``: the rotation is re-orthonormalised
   and the angle taken with an atan2 formula. KITTI's ground truth has 7 significant
   digits; arccos of the trace would read up to about 0.03 deg for an exact estimate.
@@ -39,7 +50,8 @@ from dpclite.geometry.trajectory import (conjugate_into_camera, poses_from_relat
                                         relative_from_poses, resolve_frames, select_frames, trajectory_distances)
 
 DEFAULT_LENGTHS: tuple[float, ...] = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
-DEFAULT_STEP = 10  # the devkit's step_size: a new segment start every 10 frames (1 s)
+DEFAULT_STEP = 10  # the KITTI devkit's step_size: a new segment start every 10 frames (1 s)
+AUTHORS_STEP = 1  # utiasSTARS/pyslam TrajectoryMetrics.segment_errors: a segment start at every frame
 DEFAULT_GAPS: tuple[int, ...] = (1, 4)
 
 
@@ -128,21 +140,29 @@ def m_ate(est, gt) -> tuple[float, float]:
 
 
 # --------------------------------------------------------------------------- segments
-def segment_frames(gt, lengths: Iterable[float] = DEFAULT_LENGTHS, step: int = DEFAULT_STEP):
-    """The devkit's segments: ``(first, last, length)`` integer/float arrays.
+def check_step(step) -> int:
+    """``step`` as a positive int; ValueError (one line) for anything else (0, -3, 2.5, True)."""
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer, float)) or int(step) != step or step < 1:
+        raise ValueError(f"segment step must be a positive integer number of frames (10: the KITTI devkit, "
+                         f"1: every frame, as the authors' code), got {step!r}")
+    return int(step)
 
-    Starts every ``step`` frames; for each nominal length L the end frame is the first
-    frame whose cumulative ground-truth distance exceeds ``dist[first] + L``; a start
-    with no such frame (the sequence is too short) gives no segment of that length.
+
+def segment_frames(gt, lengths: Iterable[float] = DEFAULT_LENGTHS, step: int = DEFAULT_STEP):
+    """The segments of eq. 32: ``(first, last, length)`` integer/float arrays.
+
+    Starts every ``step`` frames (10: the KITTI devkit; 1: the authors' code, see the module
+    docstring); for each nominal length L the end frame is the first frame whose cumulative
+    ground-truth distance exceeds ``dist[first] + L``; a start with no such frame (the
+    sequence is too short) gives no segment of that length.
     Ordered like the devkit: by start frame, then by length.
     """
-    if int(step) != step or step < 1:
-        raise ValueError(f"step must be a positive integer, got {step}")
+    step = check_step(step)
     lengths = np.asarray(list(lengths), dtype=np.float64)
     if lengths.ndim != 1 or lengths.size == 0 or not (lengths > 0).all():
         raise ValueError(f"segment lengths must be positive, got {lengths}")
     dist = trajectory_distances(gt)
-    starts = np.arange(0, dist.shape[0], int(step))
+    starts = np.arange(0, dist.shape[0], step)
     target = dist[starts][:, None] + lengths[None, :]          # [S, L]
     last = np.searchsorted(dist, target, side="right")          # first index with dist > target
     first = np.broadcast_to(starts[:, None], last.shape)
@@ -153,12 +173,13 @@ def segment_frames(gt, lengths: Iterable[float] = DEFAULT_LENGTHS, step: int = D
 
 def segment_errors(est, gt, lengths: Iterable[float] = DEFAULT_LENGTHS,
                    step: int = DEFAULT_STEP) -> dict:
-    """Segment errors (eq. 32) exactly as the KITTI odometry devkit computes them.
+    """Segment errors (eq. 32) as the KITTI odometry devkit computes them (``step=10``) or
+    as the authors' code does (``step=1``: a segment starts at every frame).
 
     Every segment (see :func:`segment_frames`) gives the error pose
     ``E = (P_f^-1 P_l)^-1 (G_f^-1 G_l)`` (P estimate, G ground truth); its translational
-    error ``|t(E)|`` and rotation angle are divided by the NOMINAL length L (as the
-    devkit does, not by the segment's actual length).
+    error ``|t(E)|`` and rotation angle are divided by the NOMINAL length L (as both the
+    devkit and the authors' code do, not by the segment's actual length).
 
     Returned dict (``pct`` = percent of the length; rotation in deg/m and millideg/m):
 
@@ -166,12 +187,14 @@ def segment_errors(est, gt, lengths: Iterable[float] = DEFAULT_LENGTHS,
       lengths of the per-length means (the paper's "mean segment error" of Table I);
     - ``seg_trans_pct_pooled``, ``seg_rot_deg_per_m_pooled``,
       ``seg_rot_millideg_per_m_pooled``: the devkit's mean over all segments pooled;
-    - ``n_segments``; ``per_length``: ``{L: {"n_segments", "trans_pct", "rot_deg_per_m"}}``
-      for every requested L (NaN where none fits); ``segments``: per-segment arrays
+    - ``seg_step``: the frames between segment starts; ``n_segments``; ``per_length``:
+      ``{L: {"n_segments", "trans_pct", "rot_deg_per_m"}}`` for every requested L (NaN
+      where none fits); ``segments``: per-segment arrays
       ``first, last, length, trans_pct, rot_deg_per_m`` for plots;
     - ``message``: empty, or why there are no segments (then the aggregates are NaN and
       a ``UserWarning`` is issued).
     """
+    step = check_step(step)
     est, gt = _check_pair(est, gt)
     lengths = tuple(float(x) for x in lengths)
     first, last, length = segment_frames(gt, lengths, step)
@@ -210,6 +233,7 @@ def segment_errors(est, gt, lengths: Iterable[float] = DEFAULT_LENGTHS,
         "seg_trans_pct_pooled": pooled_t,
         "seg_rot_deg_per_m_pooled": pooled_r,
         "seg_rot_millideg_per_m_pooled": 1000.0 * pooled_r,
+        "seg_step": step,
         "n_segments": int(first.size),
         "per_length": per_length,
         "segments": {"first": first, "last": last, "length": length,
@@ -271,16 +295,19 @@ def evaluate_trajectory(est, gt, *, frames: tuple[int, int | None] | None = None
       the identity. The result's ``frames`` is the resolved ``[a, b]``.
     - ``T_cam_cam0``: the estimate is of another camera (e.g. colour camera 2); the
       ground truth (camera 0's) is conjugated into it (:func:`conjugate_into_camera`).
+    - ``step``: frames between segment starts (default 10, the KITTI devkit's; 1 starts one
+      at every frame, as the authors' code); the result's ``seg_step``.
     - Both trajectories are re-based onto their first pose (no other alignment).
 
     Keys: ``n_frames``, ``m_ate_trans_m``, ``m_ate_rot_deg`` (eq. 30), ``c_ate_trans_m``,
     ``c_ate_rot_deg`` (eq. 31 at the last frame), ``seg_trans_pct``, ``seg_rot_deg_per_m``,
     ``seg_rot_millideg_per_m`` (mean of per-length means, the paper's),
     ``seg_trans_pct_pooled``, ``seg_rot_deg_per_m_pooled``,
-    ``seg_rot_millideg_per_m_pooled`` (the devkit's pooled mean), ``n_segments``,
+    ``seg_rot_millideg_per_m_pooled`` (the devkit's pooled mean), ``seg_step``, ``n_segments``,
     ``seg_per_length`` (``{"100": {...}, ...}``), ``seg_message``, and ``rpe``
     (``{"1": {"n_pairs", "trans_pct", "rot_deg", "trans_m"}, ...}``). NaN where undefined.
     """
+    step = check_step(step)
     gt = as_trajectory(gt, "ground truth")
     est = as_trajectory(est, "estimate")
     where = ""
@@ -313,7 +340,7 @@ def evaluate_trajectory(est, gt, *, frames: tuple[int, int | None] | None = None
     }
     for key in ("seg_trans_pct", "seg_rot_deg_per_m", "seg_rot_millideg_per_m",
                 "seg_trans_pct_pooled", "seg_rot_deg_per_m_pooled",
-                "seg_rot_millideg_per_m_pooled", "n_segments"):
+                "seg_rot_millideg_per_m_pooled", "seg_step", "n_segments"):
         result[key] = seg[key]
     result["seg_per_length"] = {f"{L:g}": dict(v) for L, v in seg["per_length"].items()}
     result["seg_message"] = seg["message"]

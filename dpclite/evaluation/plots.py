@@ -1,0 +1,93 @@
+"""Figures 5-7 of the paper from trajectories (``python -m dpclite paper``; a notebook can call them too).
+
+- :func:`error_figure`: figure 5 (and 7 on distorted images): per test sequence, the c-ATE
+  (eq. 31) over frames and the mean segment errors (eq. 32) per segment length, the S-VO
+  against the corrected estimates;
+- :func:`topdown_figure`: figure 6: the x-z projection (top-down: x right, z forward in the
+  first camera frame) of the ground truth, the S-VO and the corrected estimates.
+
+Inputs: ``gt = {seq_id: [N, 4, 4]}`` and ``estimates = {seq_id: {label: [N, 4, 4]}}`` (poses
+``T_0i``); each function returns a matplotlib figure (``plt.show()`` it in a notebook,
+:func:`save` it elsewhere). Segment errors use the KITTI devkit's convention (a segment
+starts every 10 frames).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from dpclite.evaluation.metrics import DEFAULT_LENGTHS, c_ate, evaluate_trajectory
+from dpclite.geometry.trajectory import rebase, trajectory_distances
+
+
+def error_series(est, gt) -> dict:
+    """c-ATE per frame (``c_ate_trans_m``, ``c_ate_rot_deg``) and the mean segment errors per length
+    (``lengths`` m, ``seg_trans_pct``, ``seg_rot_millideg_per_m``; NaN where no segment fits)."""
+    t, r = c_ate(rebase(est), rebase(gt))
+    per = evaluate_trajectory(est, gt)["seg_per_length"]
+    lengths = np.array([float(k) for k in per])
+    return {"c_ate_trans_m": t, "c_ate_rot_deg": r, "lengths": lengths,
+            "seg_trans_pct": np.array([v["trans_pct"] for v in per.values()], dtype=float),
+            "seg_rot_millideg_per_m": 1000.0 * np.array([v["rot_deg_per_m"] for v in per.values()], dtype=float)}
+
+
+def error_figure(gt: dict, estimates: dict, title: str = "c-ATE and mean segment errors"):
+    """Figure 5 / 7: one row per sequence: c-ATE translation and rotation over frames, mean segment
+    errors (translation %, rotation millideg/m) per length."""
+    import matplotlib.pyplot as plt
+
+    seqs = list(estimates)
+    fig, axes = plt.subplots(len(seqs), 4, figsize=(14, 3.2 * len(seqs)), squeeze=False)
+    for row, seq in zip(axes, seqs):
+        for label, est in estimates[seq].items():
+            s = error_series(est, gt[seq])
+            row[0].plot(s["c_ate_trans_m"], label=label)
+            row[1].plot(s["c_ate_rot_deg"], label=label)
+            row[2].plot(s["lengths"], s["seg_trans_pct"], "o-", label=label)
+            row[3].plot(s["lengths"], s["seg_rot_millideg_per_m"], "o-", label=label)
+        length = trajectory_distances(gt[seq])[-1]
+        if length <= min(DEFAULT_LENGTHS):
+            for ax in row[2:]:
+                ax.text(0.5, 0.5, f"no segment fits\n({length:.0f} m < {min(DEFAULT_LENGTHS):g} m)",
+                        transform=ax.transAxes, ha="center", va="center")
+        row[0].set(title=f"{seq}: c-ATE translation", xlabel="frame", ylabel="m")
+        row[1].set(title=f"{seq}: c-ATE rotation", xlabel="frame", ylabel="deg")
+        row[2].set(title=f"{seq}: segment translation", xlabel="segment length (m)", ylabel="%")
+        row[3].set(title=f"{seq}: segment rotation", xlabel="segment length (m)", ylabel="millideg / m")
+        row[0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def topdown_figure(gt: dict, estimates: dict, title: str = "Top-down projections"):
+    """Figure 6: x (right) against z (forward) of every trajectory, in the first camera frame, per sequence."""
+    import matplotlib.pyplot as plt
+
+    seqs = list(estimates)
+    fig, axes = plt.subplots(1, len(seqs), figsize=(5.5 * len(seqs), 5), squeeze=False)
+    for ax, seq in zip(axes[0], seqs):
+        p = rebase(gt[seq])[:, :3, 3]
+        ax.plot(p[:, 0], p[:, 2], "k-", lw=2, label="ground truth")
+        for label, est in estimates[seq].items():
+            q = rebase(est)[:, :3, 3]
+            ax.plot(q[:, 0], q[:, 2], label=label)
+        ax.plot(p[0, 0], p[0, 2], "ko")
+        ax.set(title=seq, xlabel="x (m)", ylabel="z (m)", aspect="equal")
+        ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path) -> Path:
+    """Write ``fig`` as PNG to ``path`` and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,197 @@
+"""Tables I and II of the paper from measured metrics: Markdown and JSON (``python -m dpclite paper``).
+
+Layout of the paper's tables: per test sequence (with its length), one row per estimator
+and correction type, the m-ATE (eq. 30; translation in m, rotation in deg) and the mean
+segment errors (eq. 32; translation in %, rotation in millideg/m). Beside our columns
+stand the paper's numbers for the same row (:data:`PAPER`, copied from the paper's
+Tables I and II; :func:`parse_paper_tables` reads them from the LaTeX source). The paper
+measured KITTI 00, 02 and 05; on other data (the synthetic world) its three numbers are
+printed side by side as a reference for that row, not as a comparison of the same data.
+
+A table here is a dict (what :func:`dpclite.paper` builds)::
+
+    {"title", "caption", "experiment", "kitti": bool, "seg_step",
+     "sequences": {seq_id: {"label", "length_m", "rows": {row_key: metrics}}}}
+
+``row_key`` is ``"svo"``, ``"svo-undistorted"`` or ``"<corrector>/<fuse>"`` with a
+corrector of :data:`ROWS` and ``fuse`` ``posegraph`` (fused, eqs. 21-25) or ``none`` (the
+replacement scheme); ``metrics`` holds the keys of :data:`COLUMNS` (NaN where undefined).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+# metric key -> column header
+COLUMNS = {
+    "m_ate_trans_m": "m-ATE trans. (m)",
+    "m_ate_rot_deg": "m-ATE rot. (deg)",
+    "seg_trans_pct": "Seg. trans. (%)",
+    "seg_rot_millideg_per_m": "Seg. rot. (millideg/m)",
+}
+
+# row name -> (estimator, correction type, the paper's row of the same kind or None)
+ROWS = {
+    "svo": ("S-VO", "---", "S-VO"),
+    "svo-undistorted": ("S-VO, undistorted images", "---", None),
+    "constant": ("S-VO + blind", "Constant", None),
+    "linear": ("S-VO + blind", "Linear", None),
+    "pose": ("S-VO + DPC-Net", "Pose", "Pose"),
+    "rotation": ("S-VO + DPC-Net", "Rotation", "Rotation"),
+    "yaw": ("S-VO + DPC-Net", "Yaw", "Yaw"),
+    "truth": ("S-VO + ground truth", "Pose (perfect)", None),
+}
+CORRECTED = ("constant", "linear", "pose", "rotation", "yaw", "truth")
+FUSES = {"posegraph": "fused (pose graph, eqs. 21-25)", "none": "unfused (replacement scheme)"}
+
+# The paper's Tables I and II: sequence -> (length in km, {row: (m-ATE m, m-ATE deg, seg %, seg millideg/m)})
+PAPER = {
+    "table1": {
+        "00": (3.7, {"S-VO": (60.22, 18.25, 2.88, 11.18), "Dense": (12.41, 2.45, 1.28, 5.42),
+                     "Pose": (15.68, 3.07, 1.62, 5.59), "Rotation": (26.67, 7.41, 1.70, 6.14),
+                     "Yaw": (29.27, 8.32, 1.94, 7.47)}),
+        "02": (5.1, {"S-VO": (83.17, 14.87, 2.05, 7.25), "Dense": (16.33, 3.19, 1.21, 4.67),
+                     "Pose": (17.69, 2.86, 1.16, 4.36), "Rotation": (20.66, 3.10, 1.21, 4.28),
+                     "Yaw": (49.07, 10.17, 1.53, 6.56)}),
+        "05": (2.2, {"S-VO": (27.59, 9.54, 1.99, 9.47), "Dense": (5.83, 2.05, 0.69, 3.20),
+                     "Pose": (9.82, 3.57, 1.34, 5.62), "Rotation": (9.67, 2.53, 1.10, 4.68),
+                     "Yaw": (18.37, 6.15, 1.37, 6.90)}),
+    },
+    "table2": {
+        "00": (3.7, {"S-VO": (168.27, 37.15, 14.52, 46.43), "Pose": (114.35, 28.64, 6.73, 29.93),
+                     "Rotation": (84.54, 21.90, 9.58, 25.28)}),
+        "02": (5.1, {"S-VO": (335.82, 51.05, 13.74, 34.37), "Pose": (196.90, 23.66, 7.49, 25.20),
+                     "Rotation": (269.90, 53.11, 9.25, 25.99)}),
+        "05": (2.2, {"S-VO": (73.44, 12.27, 14.99, 42.45), "Pose": (47.50, 10.54, 7.11, 24.60),
+                     "Rotation": (71.42, 13.10, 8.14, 23.56)}),
+    },
+}
+PAPER_SEQUENCES = ("00", "02", "05")
+_PAPER_ROW = {"S-VO": "S-VO", "Dense": "Dense", "S-VO + DPC-Net": "Pose", "S-VO + DPC": "Pose"}
+
+
+def parse_paper_tables(tex: str) -> dict:
+    """The numbers of the paper's Tables I and II from its LaTeX source, in :data:`PAPER`'s layout."""
+    out = {}
+    for key, label in (("table1", "tab:nondistorted_stats"), ("table2", "tab:distorted_stats")):
+        body = tex.split(f"\\label{{{label}}}", 1)[1].split("\\bottomrule", 1)[0]
+        body = body.split("\\midrule", 1)[1]
+        table, seq = {}, None
+        for line in body.split("\\\\"):
+            cells = [re.sub(r"\\textbf\{([^}]*)\}|\\tnote\{[^}]*\}", r"\1", c).strip() for c in line.split("&")]
+            if len(cells) != 7 or not cells[3]:
+                continue
+            m = re.search(r"\\texttt\{(\d\d)[^}]*\}\s*\(([\d.]+) km\)", cells[0])
+            if m:
+                seq = m.group(1)
+                table[seq] = (float(m.group(2)), {})
+            row = _PAPER_ROW.get(cells[1], "S-VO") if cells[1] and cells[2] in ("---", "") else cells[2]
+            table[seq][1][row] = tuple(float(c) for c in cells[3:])
+        out[key] = table
+    return out
+
+
+def paper_reference(table_key: str, row: str, seq_id: str, kitti: bool) -> dict | None:
+    """The paper's numbers for ``row`` (a key of :data:`ROWS`): on KITTI those of the same
+    sequence, elsewhere all three test sequences' (a reference). None when the paper has no such row."""
+    name = ROWS[row.split("/")[0]][2] if row.split("/")[0] in ROWS else row
+    seqs = ([seq_id] if seq_id in PAPER[table_key] else []) if kitti else list(PAPER_SEQUENCES)
+    found = {s: dict(zip(COLUMNS, PAPER[table_key][s][1][name])) for s in seqs
+             if name is not None and name in PAPER[table_key][s][1]}
+    return found or None
+
+
+def _clean(value):
+    """JSON-ready: NaN and infinities become None (``null``), numpy scalars Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def table_json(table_key: str, table: dict) -> dict:
+    """One table as JSON-ready dict: per sequence, per row, ours and the paper's numbers."""
+    seqs = {}
+    for seq_id, seq in table["sequences"].items():
+        rows = {}
+        for key, metrics in seq["rows"].items():
+            name, fuse = (key.split("/") + [None])[:2]
+            estimator, corr, _ = ROWS[name]
+            rows[key] = {"estimator": estimator, "correction": corr, "fuse": fuse,
+                         **{k: metrics.get(k, math.nan) for k in COLUMNS},
+                         "c_ate_trans_m": metrics.get("c_ate_trans_m", math.nan),
+                         "c_ate_rot_deg": metrics.get("c_ate_rot_deg", math.nan),
+                         "n_segments": metrics.get("n_segments"),
+                         "paper": paper_reference(table_key, key, seq_id, table["kitti"])}
+        seqs[seq_id] = {"label": seq["label"], "length_m": seq["length_m"], "rows": rows}
+    head = {k: table[k] for k in ("title", "caption", "experiment", "kitti", "seg_step")}
+    return _clean({**head, "sequences": seqs})
+
+
+def tables_json(tables: dict) -> str:
+    """``tables.json``: ``{"table1": ..., "table2": ...}`` (NaN as ``null``; strict JSON)."""
+    return json.dumps({k: table_json(k, t) for k, t in tables.items()}, indent=1, allow_nan=False)
+
+
+def fmt(value) -> str:
+    """A number as the tables print it: 2 decimals (3 below 1), an em dash where undefined."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    return f"{value:.3f}" if abs(value) < 1 else f"{value:.2f}"
+
+
+def _paper_cells(ref: dict | None, kitti: bool) -> list[str]:
+    if ref is None:
+        return ["" for _ in COLUMNS]
+    if kitti:
+        (values,) = ref.values()
+        return [fmt(values[k]) for k in COLUMNS]
+    return [" / ".join(fmt(ref[s][k]) if s in ref else "—" for s in PAPER_SEQUENCES) for k in COLUMNS]
+
+
+def _markdown_rows(table_key: str, table: dict, fuse: str, extra_paper_rows: bool) -> list[str]:
+    kitti = table["kitti"]
+    paper_head = ("Paper " if kitti else "Paper, KITTI 00 / 02 / 05: ")
+    head = ["Sequence (length)", "Estimator", "Corr. type", *COLUMNS.values(),
+            *(paper_head + c for c in COLUMNS.values())]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 2 * len(COLUMNS)) + "|"]
+    for seq_id, seq in table["sequences"].items():
+        first = f"{seq['label']} ({seq['length_m'] / 1000:.2f} km)"
+        keys = [k for k in seq["rows"] if "/" not in k] if fuse == "posegraph" else []
+        keys += [f"{c}/{fuse}" for c in CORRECTED if f"{c}/{fuse}" in seq["rows"]]
+        last_estimator = None
+        for key in keys:
+            estimator, corr, _ = ROWS[key.split("/")[0]]
+            ref = paper_reference(table_key, key, seq_id, kitti)
+            ours = [fmt(seq["rows"][key].get(k)) for k in COLUMNS]
+            shown = "" if estimator == last_estimator else estimator
+            lines.append("| " + " | ".join([first, shown, corr, *ours, *_paper_cells(ref, kitti)]) + " |")
+            first, last_estimator = "", estimator
+        if extra_paper_rows and "Dense" in PAPER[table_key]["00"][1]:
+            ref = paper_reference(table_key, "Dense", seq_id, kitti)
+            if ref is not None:
+                lines.append("| " + " | ".join(["", "Dense (paper only; not run here)", "---",
+                                                *["" for _ in COLUMNS], *_paper_cells(ref, kitti)]) + " |")
+    return lines
+
+
+def table_markdown(table_key: str, table: dict) -> str:
+    """``table1.md`` / ``table2.md``: the fused rows in the paper's layout, then the same correctors unfused."""
+    kitti = table["kitti"]
+    note = ("The paper's columns are its numbers for the same sequence and row (KITTI; our training differs "
+            "in budget)." if kitti else
+            "The paper's columns list its numbers for KITTI 00 / 02 / 05 for the same kind of row: a reference "
+            "on other data (real KITTI, 30 epochs), not a comparison of the same data.")
+    out = [f"# {table['title']}", "", table["caption"], "", note, "",
+           f"## Corrections fused by pose-graph relaxation (eqs. 21-25)", "",
+           *_markdown_rows(table_key, table, "posegraph", True), "",
+           "## The same corrections unfused (replacement scheme: each window's end replaced, eq. 4)", "",
+           *_markdown_rows(table_key, table, "none", False), ""]
+    return "\n".join(out)
