@@ -106,7 +106,7 @@ def apply_corrections(vo_poses: np.ndarray, starts: np.ndarray, dp: int, xi: np.
     raise ValueError(f"--fuse must be posegraph or none, got {fuse!r}")
 
 
-def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "posegraph", sigma_v: str = "vo"):
+def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "posegraph", sigma_v: str = "training"):
     """Correct one sequence (a :class:`dpclite.learning.dataset.SequenceData`; its frames must
     be of the model's camera and size when the corrector sees images).
 
@@ -130,8 +130,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default=None, help="network input HxW (default: the model's; another is an error)")
     parser.add_argument("--fuse", default="posegraph", choices=["posegraph", "none"],
                         help="pose-graph relaxation (eqs. 21-25) or the authors' replacement scheme")
-    parser.add_argument("--sigma-v", default="vo", choices=["vo", "training"],
-                        help="pose-graph VO covariances: the VO's own (default) or its training-set error spread")
+    parser.add_argument("--sigma-v", default="training", choices=["training", "vo"],
+                        help="pose-graph VO covariances: the spread of the VO's errors on the training sequences "
+                             "(default) or the VO's own per-frame covariances (which count only pixel noise: on the "
+                             "distorted world they are about 30x too small in translation, and fusion then ignores "
+                             "the correction)")
     parser.add_argument("--out", required=True, type=Path, metavar="CORRECTED.txt", help="KITTI-format poses")
     parser.add_argument("--stats", default=None, type=Path, metavar="STATS.json", help="every window's predicted xi")
 
@@ -166,7 +169,7 @@ def main(args: argparse.Namespace) -> int:
 BRIDGED_VARIANCE = 1.0  # m^2 / rad^2: a VO motion without a covariance (bridged frame) is barely trusted
 
 
-def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "vo"):
+def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "training"):
     """Sigma_v (eq. 23) and Sigma_c (eq. 24) of the pose graph, measured rather than guessed.
 
     ``sigma_v="vo"``: the VO's own per-frame covariances (inverse Gauss-Newton Hessian scaled
