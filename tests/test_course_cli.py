@@ -50,6 +50,7 @@ def _tiny_notebook(path, source):
     nbformat.write(nb, path)
 
 
+@pytest.mark.slow
 def test_run_notebook_reports_success_and_failure(tmp_path):
     out = tmp_path / "out"
     out.mkdir()

@@ -174,13 +174,13 @@ def test_a_nan_loss_stops_training_and_keeps_the_checkpoint(rng, tmp_path, monke
     before = out.read_bytes()
     real, calls = corrector.loss_value, []
 
-    def poisoned(*args):  # call 1 is the untrained validation batch; call 5 the fourth training batch
+    def poisoned(*args):  # call 1 is the untrained validation batch; call 3 the second training batch
         calls.append(1)
         loss = real(*args)
-        return loss * float("nan") if len(calls) == 5 else loss
+        return loss * float("nan") if len(calls) == 3 else loss
 
     monkeypatch.setattr(corrector, "loss_value", poisoned)
-    with pytest.raises(TrainingError, match=r"epoch 1, training batch 4: the loss is nan"):
+    with pytest.raises(TrainingError, match=r"epoch 1, training batch 2: the loss is nan"):
         train_network(train, val, _config(epochs=1), out=out, progress=lambda m: None)
     assert out.read_bytes() == before
 
