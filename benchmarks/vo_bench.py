@@ -1,9 +1,9 @@
 """Benchmark: dpclite's stereo VO against a plain OpenCV pipeline (GFTT + KLT + solvePnPRansac).
 
-Issue 5's targets, on the real KITTI excerpt, sequence 06, frames 0-50, gray cameras 0/1:
-at least as accurate as libviso2 (mean per-pair translation error 1.21 %, rotation
-0.056 deg, end-point drift 1.05 % of the 59.9 m travelled) and at most 40 ms per frame
-(stretch: libviso2's 21 ms), PNG decoding excluded (all images are decoded before the
+The course's targets, on the real KITTI excerpt, sequence 06, frames 0-50, gray cameras
+0/1: at least as accurate as libviso2 (mean per-pair translation error 1.21 %, rotation
+0.056 deg, end-point drift 1.05 % of the 59.9 m travelled, measured with the course's
+metrics) and at most 40 ms per frame (stretch: libviso2's 21 ms), PNG decoding excluded (all images are decoded before the
 clock starts). Sequence 01 is reported too (its gray pair has a known disparity quirk,
 see the excerpt's README; nothing is tuned for it).
 
@@ -25,15 +25,16 @@ import numpy as np
 
 from machine_info import cpu_name
 
-from dpclite.kitti import Sequence
-from dpclite.metrics import poses_from_relative
+from dpclite.datasets.kitti import Sequence
+from dpclite.evaluation.evaluate import evaluate_vo
+from dpclite.geometry.trajectory import poses_from_relative
+from dpclite.odometry.stereo_camera import StereoCamera
+from dpclite.odometry.vo import StereoVO, VOParams, VOResult
 from dpclite.paths import kitti_excerpt_dir
-from dpclite.stereo_camera import StereoCamera
-from dpclite.evaluate import evaluate_vo
-from dpclite.vo import StereoVO, VOParams, VOResult
 
-LIBVISO2 = dict(trans_pct=1.21, rot_deg=0.056, drift_pct=1.05, ms=21.0)  # issue 5, 06 frames 0-50
-OPENCV_ISSUE = dict(trans_pct=1.44, rot_deg=0.044, drift_pct=1.31, ms=57.0)  # issue 5's plain OpenCV numbers
+# reference numbers on 06 frames 0-50 (the course's metrics; not re-run by this script)
+LIBVISO2 = dict(trans_pct=1.21, rot_deg=0.056, drift_pct=1.05, ms=21.0)
+OPENCV_REFERENCE = dict(trans_pct=1.44, rot_deg=0.044, drift_pct=1.31, ms=57.0)  # a plain OpenCV pipeline
 
 
 class OpenCVBaseline:
@@ -92,8 +93,6 @@ def run_pipeline(make, images, frames, camera) -> tuple[VOResult, list[float]]:
     return VOResult(poses_from_relative(relative[1:]), stats, frames, camera), ms[1:]
 
 
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -130,7 +129,7 @@ def main() -> None:
             print(f"{sid:>3} {name:<22} {ev['trans_pct']:8.3f} {ev['rot_deg']:8.4f} {ev['drift_pct']:8.3f} "
                   f"{rows[name]['ms']:9.1f} {n_flag!s:>8}")
         if sid == "06" and (a, bb) == (0, 51):
-            for name, ref in [("libviso2 (issue)", LIBVISO2), ("OpenCV plain (issue)", OPENCV_ISSUE)]:
+            for name, ref in [("libviso2 (reference)", LIBVISO2), ("OpenCV plain (ref.)", OPENCV_REFERENCE)]:
                 print(f"{sid:>3} {name:<22} {ref['trans_pct']:8.3f} {ref['rot_deg']:8.4f} {ref['drift_pct']:8.3f} "
                       f"{ref['ms']:9.1f} {'-':>8}")
             ours = rows["dpclite StereoVO"]

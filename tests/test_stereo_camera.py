@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dpclite.lie import se3_exp
-from dpclite.stereo_camera import (StereoCamera, point_jacobian_left, reprojection_jacobian, transform_points)
+from dpclite.geometry.lie import se3_exp
+from dpclite.odometry.stereo_camera import StereoCamera, point_jacobian_left, reprojection_jacobian, transform_points
 
 CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
 # KITTI 06's colour pair: the right camera's centre is also off the left's by a few mm in y and z

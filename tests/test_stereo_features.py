@@ -4,7 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from dpclite.stereo_features import FeatureParams, bucket_size, StereoFeatures, detect, image_is_degenerate, new_features, track
+from dpclite.odometry.stereo_features import (FeatureParams, StereoFeatures, bucket_size, detect, image_is_degenerate,
+                                              new_features, track)
 
 
 @pytest.fixture

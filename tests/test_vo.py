@@ -1,4 +1,5 @@
-"""Stereo VO back end and estimator: RANSAC, Gauss-Newton (eq. 28), failure handling, CLI, real excerpt."""
+"""Stereo VO back end and estimator: RANSAC, Gauss-Newton (eq. 28), its covariance, failure handling,
+the content-keyed cache, CLI, real excerpt."""
 
 from __future__ import annotations
 
@@ -10,11 +11,12 @@ import cv2
 import numpy as np
 import pytest
 
-from dpclite.kitti import Sequence, read_poses, write_calib, write_poses, write_times
-from dpclite.lie import se3_exp, se3_inv, se3_log
-from dpclite.stereo_camera import StereoCamera, transform_points
-from dpclite.evaluate import evaluate_vo
-from dpclite.vo import StereoVO, VOResult, estimate_motion, gauss_newton, ransac, run_vo
+from dpclite.datasets.kitti import Sequence, read_poses, write_calib, write_poses, write_times
+from dpclite.evaluation.evaluate import evaluate_vo
+from dpclite.geometry.lie import se3_exp, se3_inv, se3_log
+from dpclite.odometry.stereo_camera import StereoCamera, transform_points
+from dpclite.odometry.vo import (StereoVO, VOParams, VOResult, estimate_motion, gauss_newton, match_sigmas,
+                                 relative_covariance, ransac, run_vo)
 
 CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
 XI_TRUE = np.array([0.05, -0.02, -1.1, 0.004, -0.012, 0.003])  # T_t+1,t: about 1.1 m forward
@@ -80,11 +82,69 @@ def test_ransac_recovers_motion_with_30_percent_outliers(rng):
     y[out] += rng.uniform(-60, 60, (out.sum(), 3))  # gross mismatches
     T_r, inl_r = ransac(CAM, p, y, np.random.default_rng(1))
     assert pose_error(T_r, T)[0] < 0.1  # a 3-point hypothesis: coarse
-    T_est, inl, cost = estimate_motion(CAM, p, y, np.random.default_rng(1))
+    T_est, inl, cost, cov = estimate_motion(CAM, p, y, np.random.default_rng(1))
     dt, dr = pose_error(T_est, T)
     assert dt < 0.01 and dr < 2e-4, (dt, dr)
     assert not np.any(inl & out)  # no outlier kept
     assert np.mean(inl[~out]) > 0.95  # nearly all inliers found
+
+
+# --------------------------------------------------------------------------- covariance
+def test_relative_covariance_follows_the_inverse_and_the_left_perturbation(rng):
+    """``relative = M T^-1`` with ``T = exp(delta^) That``: ``log(relative relative_hat^-1) = -Ad(relative_hat) delta``
+    to first order, which is what maps the covariance (``Ad cov Ad^T``)."""
+    T_hat = se3_exp(XI_TRUE)
+    M = se3_exp(np.array([0.3, 0.1, -0.9, 0.02, 0.05, -0.01]))  # as after a bridge
+    rel_hat = M @ se3_inv(T_hat)
+    delta = 1e-6 * rng.normal(size=6)
+    eps = se3_log(M @ se3_inv(se3_exp(delta) @ T_hat) @ se3_inv(rel_hat))
+    cov = relative_covariance(rel_hat, np.outer(delta, delta))  # the map applied to one sample
+    assert np.allclose(np.outer(eps, eps), cov, rtol=1e-4, atol=1e-20)
+
+
+@pytest.mark.slow
+def test_covariance_matches_the_spread_over_repeated_noisy_measurements():
+    """One pair of frames, 200 renderings of its matches with Gaussian pixel noise of the sigma_l
+    that eq. 27 assumes (``match_sigmas``, centre weighting on): the sample covariance of the
+    estimated ``T_{i-1,i}`` matches the mean predicted covariance (measured: diagonal ratios
+    0.86-1.20, whitened eigenvalues 0.74-1.39 over 4 seeds; the 200-sample spread of a variance
+    is about +-10 %)."""
+    rng = np.random.default_rng(0)
+    n = 100
+    p = np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-3, 2, n), rng.uniform(6, 50, n)])
+    T = se3_exp(XI_TRUE)
+    y0 = CAM.project(transform_points(T, p))
+    params = VOParams(sigma_px=0.5, ransac_hypotheses=8)  # no outliers: a few hypotheses suffice
+    sigma = match_sigmas(CAM, y0, params)
+    rel_true = se3_inv(T)
+    eps, covs = [], []
+    for _ in range(200):
+        y = y0 + rng.normal(size=y0.shape) * sigma[:, None]
+        T_est, inl, cost, cov = estimate_motion(CAM, p, y, rng, params)
+        rel = se3_inv(T_est)
+        eps.append(se3_log(rel @ se3_inv(rel_true)))  # rel = exp(eps^) rel_true
+        covs.append(relative_covariance(rel, cov))
+    eps, P = np.array(eps), np.mean(covs, axis=0)
+    S = np.cov(eps.T)
+    ratio = np.diag(S) / np.diag(P)
+    assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+    Li = np.linalg.inv(np.linalg.cholesky(P))
+    ev = np.linalg.eigvalsh(Li @ S @ Li.T)  # the whole matrix, correlations of rho and phi included
+    assert ev.min() > 0.6 and ev.max() < 1.6, ev
+    assert np.all(np.abs(eps.mean(axis=0)) < 3 * np.sqrt(np.diag(P) / len(eps)))  # unbiased
+
+
+def test_covariance_scales_with_the_measured_residuals(rng):
+    """s^2 = cost / (3N - 6): the same geometry with twice the pixel noise gives 4x the covariance,
+    although the assumed sigma_px is unchanged."""
+    p, y0, T = scene(rng, 200)
+    noise = rng.normal(size=y0.shape)
+    params = VOParams(centre_weighting=False)
+    covs = [estimate_motion(CAM, p, y0 + s * noise, np.random.default_rng(0), params)[3] for s in (0.2, 0.4)]
+    assert np.allclose(np.diag(covs[1]) / np.diag(covs[0]), 4.0, rtol=0.02)
+    # and the scale itself: sigma_px = 1 assumed, 0.2 px real -> variances ~ 0.04 of the unscaled Hessian's
+    _, _, cost, _ = estimate_motion(CAM, p, y0 + 0.2 * noise, np.random.default_rng(0), params)
+    assert cost / (3 * len(p) - 6) == pytest.approx(0.04, rel=0.15)
 
 
 # --------------------------------------------------------------------------- synthetic images
@@ -104,14 +164,14 @@ def render_pair(cam: StereoCamera, x_cam: float, texture: np.ndarray, size=(480,
     return out
 
 
+CAM_SMALL = StereoCamera(fx=400.0, fy=400.0, cu=240.0, cv=100.0, b=0.5)
+
+
 @pytest.fixture(scope="module")
-def synthetic_frames():
-    rng = np.random.default_rng(7)
-    tex = cv2.GaussianBlur((rng.random((2400, 4000)) * 255).astype(np.float32), (0, 0), 2.0)
-    tex = cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    cam = StereoCamera(fx=400.0, fy=400.0, cu=240.0, cv=100.0, b=0.5)
+def synthetic_frames(texture):
+    cam = CAM_SMALL
     step = 0.1  # m per frame along x
-    return cam, step, [render_pair(cam, i * step, tex) for i in range(6)]
+    return cam, step, [render_pair(cam, i * step, texture) for i in range(6)]
 
 
 def test_blank_frames_are_flagged_and_bridged(synthetic_frames):
@@ -129,6 +189,15 @@ def test_blank_frames_are_flagged_and_bridged(synthetic_frames):
     assert status[1] == status[3] == status[5] == "ok"
     res = VOResult(np.stack([np.eye(4)] * 6), stats, (0, 6), "gray")
     assert res.n_flagged == 2 and res.summary()["n_flagged"] == 2 and res.to_json()["summary"]["n_flagged"] == 2
+    # covariance: NaN where nothing was measured (first, bridged), positive definite elsewhere
+    cov = res.covariances
+    assert cov.shape == (6, 6, 6)
+    assert np.all(np.isnan(cov[[0, 2, 4]]))
+    for k in (1, 3, 5):
+        assert np.all(np.linalg.eigvalsh(cov[k]) > 0)
+    js = res.to_json()["frames"]
+    assert js[0]["covariance"] is None and js[2]["covariance"] is None and len(js[1]["covariance"]) == 36
+    assert np.array_equal(np.reshape(js[1]["covariance"], (6, 6)), cov[1])  # row-major
     # the bridged frames repeat the last good motion (constant velocity)
     assert np.allclose(stats[2]["relative"], stats[1]["relative"])
     poses = [np.eye(4)]
@@ -155,13 +224,11 @@ def test_textureless_and_unrelated_frames_do_not_crash(synthetic_frames, rng):
 
 
 # --------------------------------------------------------------------------- KITTI layout + CLI
-@pytest.fixture(scope="module")
-def synthetic_root(tmp_path_factory, synthetic_frames):
-    cam, step, frames = synthetic_frames
-    root = tmp_path_factory.mktemp("kitti")
+def write_dataset(root, cam, step, frames):
+    """``frames`` (stereo pairs taken every ``step`` m along x) in the KITTI layout under ``root``, sequence 00."""
     seq = root / "sequences" / "00"
     for c in (0, 1):
-        (seq / f"image_{c}").mkdir(parents=True)
+        (seq / f"image_{c}").mkdir(parents=True, exist_ok=True)
     for i, (L, R) in enumerate(frames):
         cv2.imwrite(str(seq / "image_0" / f"{i:06d}.png"), L)
         cv2.imwrite(str(seq / "image_1" / f"{i:06d}.png"), R)
@@ -172,9 +239,21 @@ def synthetic_root(tmp_path_factory, synthetic_frames):
     write_times(seq / "times.txt", 0.1 * np.arange(len(frames)))
     gt = np.stack([np.eye(4)] * len(frames))
     gt[:, 0, 3] = step * np.arange(len(frames))
-    (root / "poses").mkdir()
+    (root / "poses").mkdir(exist_ok=True)
     write_poses(root / "poses" / "00.txt", gt)
     return root
+
+
+@pytest.fixture(scope="module")
+def texture():
+    rng = np.random.default_rng(7)
+    tex = cv2.GaussianBlur((rng.random((2400, 4000)) * 255).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(tex, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def synthetic_root(tmp_path_factory, synthetic_frames):
+    return write_dataset(tmp_path_factory.mktemp("kitti"), *synthetic_frames)
 
 
 def test_run_vo_on_kitti_layout_and_cache(synthetic_root, tmp_path, monkeypatch):
@@ -185,13 +264,37 @@ def test_run_vo_on_kitti_layout_and_cache(synthetic_root, tmp_path, monkeypatch)
     assert res.poses.shape == (6, 4, 4) and np.allclose(res.poses[0], np.eye(4))
     assert ev["drift_pct"] < 5 and res.n_flagged == 0
     cached = list((tmp_path / "cache" / "vo").glob("*.npz"))
-    assert len(cached) == 1
+    assert len(cached) == 1 and not res.from_cache
     again = run_vo(seq, cache=True)  # read back, identical
+    assert again.from_cache
     assert np.array_equal(again.poses, res.poses) and [s["status"] for s in again.stats] == [s["status"] for s in res.stats]
+    assert np.array_equal(again.covariances, res.covariances, equal_nan=True)  # the covariance survives the cache
+    assert np.all(np.isfinite(again.covariances[1:]))
     other = run_vo(seq, frames=(1, 5), cache=True)  # another key
     assert len(other.poses) == 4 and len(list((tmp_path / "cache" / "vo").glob("*.npz"))) == 2
 
 
+def test_cache_is_keyed_on_content_not_paths(texture, tmp_path, monkeypatch):
+    """A dataset rebuilt IN PLACE with other images (same folder, same names) gets fresh poses;
+    an unchanged one is read back from the cache."""
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    root = tmp_path / "kitti"
+
+    def build(step):
+        return write_dataset(root, CAM_SMALL, step, [render_pair(CAM_SMALL, i * step, texture) for i in range(4)])
+
+    build(0.1)
+    first = run_vo(Sequence(root, "00"), cache=True)
+    assert not first.from_cache and abs(first.poses[-1][0, 3] - 0.3) < 0.03
+    build(0.2)  # rebuilt in place: twice the step
+    fresh = run_vo(Sequence(root, "00"), cache=True)
+    assert not fresh.from_cache, "stale cache served for a dataset rebuilt in place"
+    assert abs(fresh.poses[-1][0, 3] - 0.6) < 0.06, fresh.poses[-1][0, 3]
+    again = run_vo(Sequence(root, "00"), cache=True)  # unchanged since: a hit
+    assert again.from_cache and np.array_equal(again.poses, fresh.poses)
+
+
+@pytest.mark.slow
 def test_cli_writes_valid_pose_file(synthetic_root, tmp_path):
     out, stats = tmp_path / "est.txt", tmp_path / "stats.json"
     r = subprocess.run([sys.executable, "-m", "dpclite", "vo", "--data", str(synthetic_root), "--sequence", "00",
@@ -203,7 +306,10 @@ def test_cli_writes_valid_pose_file(synthetic_root, tmp_path):
     assert len(out.read_text().strip().splitlines()) == 5
     js = json.loads(stats.read_text())
     assert js["summary"]["n_frames"] == 5 and len(js["frames"]) == 5
-    assert {"status", "inliers", "cost", "relative", "ms"} <= set(js["frames"][1])
+    assert {"status", "inliers", "cost", "relative", "ms", "covariance"} <= set(js["frames"][1])
+    assert js["frames"][0]["covariance"] is None  # the first frame: nothing measured
+    cov = np.reshape(js["frames"][1]["covariance"], (6, 6))  # 36 numbers, row-major
+    assert np.allclose(cov, cov.T) and np.all(np.linalg.eigvalsh(cov) > 0)
     assert abs(poses[-1][0, 3] - 0.4) < 0.05
 
 
@@ -213,6 +319,7 @@ def test_bad_frames_argument_is_reported(synthetic_root):
 
 
 # --------------------------------------------------------------------------- real KITTI excerpt
+@pytest.mark.slow
 @pytest.mark.kitti
 def test_real_excerpt_short_run(kitti_excerpt):
     """06 frames 0-10, gray pair. Measured on the course machine: 1.2 %, 0.11 deg, drift 1.6 %;
@@ -224,6 +331,7 @@ def test_real_excerpt_short_run(kitti_excerpt):
     assert ev["trans_pct"] < 2.5 and ev["rot_deg"] < 0.25 and ev["drift_pct"] < 3.0, ev
 
 
+@pytest.mark.slow
 @pytest.mark.kitti
 def test_real_excerpt_colour_pair(kitti_excerpt):
     """06 frames 0-5 with the colour pair (cameras 2/3), scored in camera 2's frame. Measured:
@@ -238,5 +346,5 @@ def test_cli_reports_bad_frames_without_traceback(synthetic_root, tmp_path):
     r = subprocess.run([sys.executable, "-m", "dpclite", "vo", "--data", str(synthetic_root), "--sequence", "00",
                         "--frames", "2:40", "--out", str(tmp_path / "x.txt"), "--no-cache"],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "frames 2:40" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "2:40" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.txt").exists()

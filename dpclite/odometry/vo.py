@@ -20,7 +20,10 @@ Failure is a normal outcome: a blank/black/saturated frame, too few matches or t
 inliers flag the frame, which is bridged at constant velocity; the run goes on.
 
 CLI: ``python -m dpclite vo --data ROOT --sequence NN [--camera gray|colour]
-[--frames a:b] --out EST.txt [--stats STATS.json]``.
+[--frames a:b] --out EST.txt [--stats STATS.json]``. Each frame of ``--stats`` holds
+``relative`` (``T_{i-1,i}``, 12 numbers, row-major 3x4) and ``covariance`` (36 numbers,
+row-major 6x6, of ``relative = exp(eps^) relative_hat``, ``eps = [rho; phi]``; null for
+the first and the bridged frames).
 """
 
 from __future__ import annotations
@@ -488,7 +491,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", default=None, type=frames_argument,
                         help="a:b, Python slice: frames a..b-1 (default: all frames present)")
     parser.add_argument("--out", required=True, help="estimated poses of the left camera, KITTI format")
-    parser.add_argument("--stats", default=None, help="per-frame statistics as JSON")
+    parser.add_argument("--stats", default=None,
+                        help="per-frame statistics as JSON (status, inliers, cost, relative pose, 6x6 covariance)")
     parser.add_argument("--no-cache", action="store_true", help="do not read or write data/cache/vo/")
 
 
