@@ -14,6 +14,7 @@ that they agree and a change of world is one edit:
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,3 +69,35 @@ def folds(root: Path, test: str | None = None) -> list[Fold]:
             out.append(Fold(train, val, (t,)))
         return out
     return [Fold(tuple(seqs[:-2]), seqs[-2], (seqs[-1],))]
+
+
+def models_dir() -> Path:
+    """Where trained correctors are cached (``data/models/``), shared by the chapters and ``paper``."""
+    from dpclite.paths import data_dir
+
+    return data_dir() / "models"
+
+
+def trained_corrector(root: Path, fold: Fold, config, progress=print) -> Path:
+    """The checkpoint of ``config`` (a :class:`dpclite.learning.train.TrainConfig`) trained on ``fold``
+    of ``root``: read from ``data/models/`` when a model of the same configuration was trained on
+    data of the same content (:mod:`dpclite.cache`), trained and stored otherwise."""
+    from dataclasses import asdict
+
+    from dpclite.cache import dataset_files, fingerprint
+    from dpclite.learning.train import save_checkpoint, train_from_data
+
+    seqs = list(fold.train) + [fold.val]
+    key = fingerprint({"kind": "corrector", "config": asdict(config), "train": list(fold.train), "val": fold.val},
+                      files=dataset_files(root, seqs), root=root)
+    name = f"{config.model}-{config.loss}-{config.camera}-{key[:16]}.pt"
+    path = models_dir() / name
+    if path.is_file():
+        return path
+    t0 = time.perf_counter()
+    progress(f"training {config.model} ({config.loss}) on {', '.join(fold.train)} (validation {fold.val}) of {root}")
+    payload = train_from_data(root, fold.train, [fold.val], config, out=path, progress=progress)
+    save_checkpoint(path, payload)
+    Path(str(path) + ".last").unlink(missing_ok=True)
+    progress(f"trained {config.model} ({config.loss}) in {time.perf_counter() - t0:.0f} s -> {path}")
+    return path
