@@ -75,7 +75,8 @@ def topdown_figure(gt: dict, estimates: dict, title: str = "Top-down projections
             q = rebase(est)[:, :3, 3]
             ax.plot(q[:, 0], q[:, 2], label=label)
         ax.plot(p[0, 0], p[0, 2], "ko")
-        ax.set(title=seq, xlabel="x (m)", ylabel="z (m)", aspect="equal")
+        ax.set(title=seq, xlabel="x (m)", ylabel="z (m)")
+        ax.set_aspect("equal", adjustable="datalim")  # a straight drive widens the x range, not thins the box
         ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()

@@ -152,18 +152,22 @@ def _paper_cells(ref: dict | None, kitti: bool) -> list[str]:
         return ["" for _ in COLUMNS]
     if kitti:
         (values,) = ref.values()
-        return [fmt(values[k]) for k in COLUMNS]
-    return [" / ".join(fmt(ref[s][k]) if s in ref else "—" for s in PAPER_SEQUENCES) for k in COLUMNS]
+        return [f"{values[k]:.2f}" for k in COLUMNS]
+    return [" / ".join(f"{ref[s][k]:.2f}" if s in ref else "—" for s in PAPER_SEQUENCES) for k in COLUMNS]
+
+
+def length_label(metres: float) -> str:
+    """A sequence length as the tables print it: km with one decimal (the paper's), metres below 1 km."""
+    return f"{metres / 1000:.1f} km" if metres >= 1000 else f"{metres:.0f} m"
 
 
 def _markdown_rows(table_key: str, table: dict, fuse: str, extra_paper_rows: bool) -> list[str]:
     kitti = table["kitti"]
-    paper_head = ("Paper " if kitti else "Paper, KITTI 00 / 02 / 05: ")
     head = ["Sequence (length)", "Estimator", "Corr. type", *COLUMNS.values(),
-            *(paper_head + c for c in COLUMNS.values())]
+            *(("Paper: " if kitti else "Paper 00 / 02 / 05: ") + c for c in COLUMNS.values())]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 2 * len(COLUMNS)) + "|"]
     for seq_id, seq in table["sequences"].items():
-        first = f"{seq['label']} ({seq['length_m'] / 1000:.2f} km)"
+        first = f"{seq['label']} ({length_label(seq['length_m'])})"
         keys = [k for k in seq["rows"] if "/" not in k] if fuse == "posegraph" else []
         keys += [f"{c}/{fuse}" for c in CORRECTED if f"{c}/{fuse}" in seq["rows"]]
         last_estimator = None
@@ -185,10 +189,13 @@ def _markdown_rows(table_key: str, table: dict, fuse: str, extra_paper_rows: boo
 def table_markdown(table_key: str, table: dict) -> str:
     """``table1.md`` / ``table2.md``: the fused rows in the paper's layout, then the same correctors unfused."""
     kitti = table["kitti"]
-    note = ("The paper's columns are its numbers for the same sequence and row (KITTI; our training differs "
-            "in budget)." if kitti else
-            "The paper's columns list its numbers for KITTI 00 / 02 / 05 for the same kind of row: a reference "
-            "on other data (real KITTI, 30 epochs), not a comparison of the same data.")
+    note = ("Columns marked *Paper* are the paper's numbers for the same sequence and kind of row (its "
+            "training: 30 epochs)." if kitti else
+            "Columns marked *Paper* list the paper's numbers on KITTI 00 / 02 / 05 for the same kind of row: a "
+            "reference measured on other data (real KITTI, 30 epochs), not a comparison of the same data.")
+    note += (" The paper's DPC-Net numbers stand beside both the fused and the unfused rows: its tables do not "
+             "separate the two schemes. The paper has no blind or ground-truth rows; its dense estimator was "
+             "not run here.")
     out = [f"# {table['title']}", "", table["caption"], "", note, "",
            f"## Corrections fused by pose-graph relaxation (eqs. 21-25)", "",
            *_markdown_rows(table_key, table, "posegraph", True), "",

@@ -135,7 +135,7 @@ def fit_blind(kind: str, train_samples, config: TrainConfig, val_samples=None) -
     resid = None if val_samples is None else residual_covariance(corrector.predict(val_samples.xi_vo),
                                                                  val_samples.T_target)
     return dict(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, kind=kind, target="pose",
-                state=corrector.state(), config=_config_dict(config), n_train=len(train_samples),
+                state=corrector.state(), config=config_dict(config), n_train=len(train_samples),
                 residual_covariance=resid,
                 covariance=np.asarray(_target_covariance(train_samples)).tolist())
 
@@ -146,7 +146,7 @@ def _target_covariance(samples):
     return target_covariance(samples)
 
 
-def _config_dict(config: TrainConfig) -> dict:
+def config_dict(config: TrainConfig) -> dict:
     d = dict(config.__dict__)
     d["dps"] = list(config.dps)
     d["size"] = None if config.size is None else list(config.size)
@@ -293,7 +293,7 @@ def _exp_xi(xi: np.ndarray) -> np.ndarray:
 def _payload(config, target, model, best, norm, scale, linear, covariance, fingerprint, history, epoch,
              n_train, n_val) -> dict:
     return dict(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, kind=config.model, target=target,
-                config=_config_dict(config), net_config=model.net.config(), state=best["state"],
+                config=config_dict(config), net_config=model.net.config(), state=best["state"],
                 best_epoch=best["epoch"], best_val_loss=best["val_loss"], normalisation=norm.state(),
                 out_scale=np.asarray(scale).tolist(), linear=None if linear is None else linear.state(),
                 covariance=None if covariance is None else covariance.tolist(), data_fingerprint=fingerprint,

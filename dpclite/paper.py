@@ -1,0 +1,373 @@
+"""``python -m dpclite paper``: the paper's two experiments in one command (Tables I-II, figures 5-7).
+
+For each experiment of :mod:`dpclite.experiment` (``plain``: the dataset; ``distorted``: its
+radially distorted copy, eq. 29) and each of its folds:
+
+1. the S-VO and the network's resized frames of every sequence (cached by ``load_sequence``);
+2. the correctors, trained on the fold's training sequences at the experiment's dp (3 4 5,
+   or 2 3 4 distorted) and kept at the best validation epoch: the blind ``constant`` and
+   ``linear`` ones (refitted, they take a second) and DPC-Net with the pose (SE(3), eqs. 2-3),
+   rotation (SO(3), eqs. 17-18) and yaw losses. Models go to
+   ``OUT/models/<experiment>/<fold>/<name>.pt``; a model there with the same training config
+   and data fingerprint is reused, an interrupted one (``.pt.last``) resumed;
+3. the correction of each test sequence at the test dp (4, or 3 distorted), fused by the
+   pose graph (eqs. 21-25) and unfused (replacement scheme), and the same with the
+   ground-truth corrections (``xi = log(T*)``, eq. 1: a perfect corrector). Their Sigma_c is
+   the linear corrector's residual covariance on the validation sequence divided by
+   :data:`TRUTH_SIGMA_C_SCALE` (100): trusted far more than any learned corrector, yet
+   finite, so the pose graph stays well conditioned and the VO still shapes the frames
+   inside each window. Sigma_v (eq. 23): the VO's own covariances (``--sigma-v vo``) or the
+   spread of its errors on the training sequences (``--sigma-v training``);
+4. scoring (m-ATE eq. 30, c-ATE eq. 31, segment errors eq. 32 with the KITTI devkit's
+   segment starts every 10 frames), ``table1.md``, ``table2.md``, ``tables.json``,
+   ``figure5.png`` - ``figure7.png`` and ``README.md`` (machine, stage times, command).
+
+A progress line per stage goes to stderr. Bad input raises ValueError/OSError (one line,
+exit code 2 from ``python -m dpclite``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from dpclite import experiment, paths
+
+# name -> (TrainConfig.model, TrainConfig.loss)
+CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
+              "rotation": ("dpcnet", "so3"), "yaw": ("dpcnet", "yaw")}
+FUSES = ("posegraph", "none")
+TRUTH_SIGMA_C_SCALE = 100.0  # Sigma_c of the ground-truth corrections: the linear model's / 100
+TABLES = {"plain": "table1", "distorted": "table2"}
+METRIC_KEYS = ("m_ate_trans_m", "m_ate_rot_deg", "seg_trans_pct", "seg_rot_millideg_per_m", "c_ate_trans_m",
+               "c_ate_rot_deg", "n_segments", "seg_step")
+
+
+class Stages:
+    """Times each stage, prints one line per stage on stderr and keeps them for README.md."""
+
+    def __init__(self, stream=None):
+        self.stream = stream or sys.stderr
+        self.done: list[tuple[str, str, float]] = []
+
+    def run(self, stage: str, what: str, fn):
+        t0 = time.perf_counter()
+        result = fn()
+        dt = time.perf_counter() - t0
+        self.done.append((stage, what, dt))
+        print(f"paper: {stage}: {what} ({dt:.1f} s)", file=self.stream, flush=True)
+        return result
+
+
+# --------------------------------------------------------------------------- data
+def _dataset(kitti: Path | None, scale: str) -> tuple[Path, str]:
+    if kitti is None:
+        return experiment.synthetic_root(scale), f"the synthetic world ({scale} scale)"
+    kitti = Path(kitti).expanduser()
+    if not (kitti / "sequences").is_dir():
+        raise FileNotFoundError(f"--kitti {kitti}: expected a KITTI odometry root holding sequences/ and poses/")
+    return kitti, f"the KITTI-layout dataset {kitti}"
+
+
+def _camera(root: Path, wanted: str, log: Stages) -> str:
+    """``wanted``, or gray when some sequence of ``root`` has no colour images (said on stderr)."""
+    from dpclite.datasets.kitti import Sequence, list_sequences
+    from dpclite.learning.images import CAMERA_PAIRS
+
+    if wanted == "colour":
+        missing = [s for s in list_sequences(root)
+                   if min(Sequence(root, s).frames_available(c) for c in CAMERA_PAIRS["colour"]) == 0]
+        if missing:
+            print(f"paper: {root}: no colour images in sequence(s) {', '.join(missing)}: the networks use the "
+                  f"gray pair (--camera gray)", file=log.stream, flush=True)
+            return "gray"
+    return wanted
+
+
+def _config(name: str, dps, test_dp: int, args, camera: str):
+    from dpclite.learning.train import TrainConfig
+
+    model, loss = CORRECTORS[name]
+    return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=args.preset,
+                       epochs=args.epochs, camera=camera, seed=args.seed)
+
+
+def _corrector(name: str, config, train_data: list, val_data: list, path: Path, log: Stages):
+    """The corrector ``name``: reused from ``path`` (same config and data), resumed, or trained."""
+    from dpclite.learning.correct import LoadedCorrector
+    from dpclite.learning.targets import CorrectionSamples
+    from dpclite.learning.train import (config_dict, data_fingerprint, fit_blind, load_checkpoint,
+                                        save_checkpoint, train_network, vo_error_covariance)
+
+    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
+    if config.model in ("constant", "linear"):
+        def fit():
+            val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping")
+                                                for d in val_data])
+            payload = fit_blind(config.model, train, config, val)
+            payload["vo_error_covariance"] = vo_error_covariance(train_data)
+            save_checkpoint(path, payload)
+            return payload
+        payload = log.run("train", f"{path}: {name} fitted (blind: refitted every run)", fit)
+        return LoadedCorrector(payload, str(path)), "fitted"
+    key = data_fingerprint(train, {d.seq_id: d.frames for d in train_data + val_data})
+    wanted = config_dict(config)
+
+    def matches(p: Path, final: bool) -> bool:
+        if not p.is_file():
+            return False
+        try:
+            payload = load_checkpoint(p)
+        except ValueError:
+            return False
+        same = payload.get("config") == wanted and payload.get("data_fingerprint") == key
+        return same and (not final or (payload.get("epoch") == config.epochs and "vo_error_covariance" in payload))
+
+    if matches(path, True):
+        payload = log.run("train", f"{path}: {name} reused (same config and data)", lambda: load_checkpoint(path))
+        return LoadedCorrector(payload, str(path)), f"reused (best epoch {payload['best_epoch']} of {config.epochs})"
+    resume = matches(Path(str(path) + ".last"), False)
+    quiet = lambda m: None  # noqa: E731  (the stage line says what happened)
+    payload = log.run("train", f"{path}: {name} {'resumed' if resume else 'trained'} ({config.epochs} epochs)",
+                      lambda: train_network(train_data, val_data, config, out=path, resume=resume, progress=quiet))
+    done = "resumed" if resume else "trained"
+    return LoadedCorrector(payload, str(path)), f"{done} (best epoch {payload['best_epoch']} of {config.epochs})"
+
+
+# --------------------------------------------------------------------------- one experiment
+def _sigma_v_mode(data, wanted: str) -> str:
+    """``wanted``, or ``training`` when the VO gave no covariances."""
+    return "training" if wanted == "training" or data.vo_covariances is None else "vo"
+
+
+def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dict:
+    """Every fold of ``exp``: ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``."""
+    from dpclite.learning.correct import apply_corrections, correct_sequence, fusion_covariances
+    from dpclite.learning.dataset import load_sequence
+    from dpclite.learning.dpcnet import PRESETS
+    from dpclite.geometry.trajectory import trajectory_distances
+
+    dps, test_dp = experiment.DP[exp]
+    camera = _camera(root, args.camera, log)
+    size = PRESETS[args.preset].input_size
+    out = {}
+    for fold in experiment.folds(root):
+        fold_name = "test-" + "-".join(fold.test)
+        ids = list(fold.train) + [fold.val] + list(fold.test)
+        data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(ids)} (cached)",
+                       lambda: {s: load_sequence(root, s, camera, size, progress=False) for s in ids})
+        train_data, val_data = [data[s] for s in fold.train], [data[fold.val]]
+        models = {}
+        for name in CORRECTORS:
+            path = Path(args.out) / "models" / exp / fold_name / f"{name}.pt"
+            models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
+                name, _config(name, dps, test_dp, args, camera), train_data, val_data, path, log)
+        for seq_id in fold.test:
+            d = data[seq_id]
+            mode = _sigma_v_mode(d, args.sigma_v)
+
+            def correct_all():
+                traj = {"svo": d.vo}
+                for name, corrector in models.items():
+                    for fuse in FUSES:
+                        traj[f"{name}/{fuse}"] = correct_sequence(corrector, d, test_dp, fuse, mode)[0]
+                samples = d.samples((test_dp,), "nonoverlapping")
+                sv, sc = fusion_covariances(models["linear"], d, mode)
+                for fuse in FUSES:
+                    traj[f"truth/{fuse}"] = apply_corrections(d.vo, samples.start, test_dp, samples.xi_target, fuse,
+                                                              sv, sc / TRUTH_SIGMA_C_SCALE)
+                return traj
+
+            traj = log.run("correct", f"{exp}, sequence {seq_id}: {len(models)} correctors and the ground truth, "
+                                      f"fused and unfused (dp {test_dp}, Sigma_v {mode})", correct_all)
+            out[seq_id] = {"gt": d.gt, "length_m": float(trajectory_distances(d.gt)[-1]), "trajectories": traj}
+    return out
+
+
+def score(results: dict, log: Stages) -> dict:
+    """``{seq_id: {row_key: metrics}}`` (eqs. 30-32; devkit segment starts)."""
+    from dpclite.evaluation.metrics import evaluate_trajectory
+
+    def run():
+        def metrics(est, gt):
+            res = evaluate_trajectory(est, gt)
+            return {m: res[m] for m in METRIC_KEYS}
+        return {seq: {k: metrics(p, r["gt"]) for k, p in r["trajectories"].items()} for seq, r in results.items()}
+    return log.run("score", f"{sum(len(r['trajectories']) for r in results.values())} trajectories", run)
+
+
+def build_tables(scores: dict, results: dict, kitti: bool, epochs: int) -> dict:
+    from dpclite.evaluation.metrics import DEFAULT_LENGTHS, DEFAULT_STEP
+
+    tables = {}
+    lengths = f"{DEFAULT_LENGTHS[0]:g}-{DEFAULT_LENGTHS[-1]:g} m"
+    for exp, key in TABLES.items():
+        if exp not in scores:
+            continue
+        dps, test_dp = experiment.DP[exp]
+        seqs = {}
+        for seq_id, rows in scores[exp].items():
+            rows = dict(rows)
+            if exp == "distorted" and seq_id in scores.get("plain", {}):
+                rows = {"svo": rows.pop("svo"), "svo-undistorted": scores["plain"][seq_id]["svo"], **rows}
+            label = f"{seq_id}-distorted" if exp == "distorted" else seq_id
+            seqs[seq_id] = {"label": label, "length_m": results[exp][seq_id]["length_m"], "rows": rows}
+        what = "without distortion" if exp == "plain" else "on radially distorted images (eq. 29)"
+        caption = (f"m-ATE (eq. 30) and mean segment errors (eq. 32) of the S-VO with and without corrections, "
+                   f"{what}. Correctors trained with dp {' '.join(map(str, dps))} for {epochs} epoch(s) (best "
+                   f"validation epoch kept), tested with non-overlapping windows of dp {test_dp}. Segment errors: "
+                   f"KITTI devkit convention (a segment starts every {DEFAULT_STEP} frames, lengths {lengths}, "
+                   f"errors divided by the nominal length), the mean over lengths of the per-length means; "
+                   f"— where no segment fits.")
+        tables[key] = {"title": f"Table {'I' if key == 'table1' else 'II'} (this run)", "caption": caption,
+                       "experiment": exp, "kitti": kitti, "seg_step": DEFAULT_STEP, "sequences": seqs}
+    return tables
+
+
+def figures(results: dict, out: Path, log: Stages) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dpclite.evaluation import plots
+    from dpclite.plotting import use_course_style
+
+    use_course_style()
+    show = {"svo": "S-VO", "linear/posegraph": "S-VO + linear", "pose/posegraph": "S-VO + DPC-Net pose",
+            "rotation/posegraph": "S-VO + DPC-Net rotation", "yaw/posegraph": "S-VO + DPC-Net yaw"}
+
+    def pick(exp, keys, extra=None):
+        est = {s: {label: r["trajectories"][k] for k, label in keys.items()} for s, r in results[exp].items()}
+        for s in est:
+            if extra:
+                est[s] = {**extra(s), **est[s]}
+        return {s: r["gt"] for s, r in results[exp].items()}, est
+
+    def draw():
+        written = []
+        if "plain" in results:
+            gt, est = pick("plain", show)
+            written.append(plots.save(plots.error_figure(gt, est, "Figure 5: c-ATE and mean segment errors"),
+                                      out / "figure5.png"))
+            top = {k: v for k, v in show.items() if k != "linear/posegraph"}
+            gt, est = pick("plain", top)
+            written.append(plots.save(plots.topdown_figure(gt, est, "Figure 6: top-down (x-z) projections"),
+                                      out / "figure6.png"))
+        if "distorted" in results:
+            undistorted = (lambda s: {"S-VO, undistorted images": results["plain"][s]["trajectories"]["svo"]}
+                           if s in results.get("plain", {}) else {})
+            gt, est = pick("distorted", show, undistorted)
+            written.append(plots.save(plots.error_figure(gt, est, "Figure 7: c-ATE and mean segment errors, "
+                                                                  "distorted images"), out / "figure7.png"))
+        return written
+
+    return log.run("figures", "figures 5-7", draw)
+
+
+# --------------------------------------------------------------------------- README
+def machine_description() -> str:
+    """CPU, cores, Python, torch and the GPU (when one is used)."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "none (CPU)"
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    return (f"{platform.node()}: {cpu}, {os.cpu_count()} logical CPUs, {platform.system()} {platform.release()}, "
+            f"Python {platform.python_version()}, torch {torch.__version__} ({torch.get_num_threads()} threads), "
+            f"GPU {gpu}, load average at the end {load:.2f}")
+
+
+def command(args) -> str:
+    parts = ["python", "-m", "dpclite", "paper", "--scale", args.scale, "--out", str(args.out),
+             "--epochs", str(args.epochs), "--camera", args.camera, "--sigma-v", args.sigma_v, "--seed", str(args.seed)]
+    if args.kitti is not None:
+        parts += ["--kitti", str(args.kitti)]
+    env = " ".join(f"{k}={shlex.quote(os.environ[k])}" for k in ("DPCLITE_DATA",) if os.environ.get(k))
+    return (env + " " if env else "") + shlex.join(parts)
+
+
+def readme(args, source: str, log: Stages, status: dict, total_s: float) -> str:
+    per_stage: dict[str, float] = {}
+    for stage, _, dt in log.done:
+        per_stage[stage] = per_stage.get(stage, 0.0) + dt
+    lines = ["# The paper's experiments (this run)", "",
+             f"Made by `{command(args)}` (preset {args.preset}) on {source}.", "",
+             f"- Machine: {machine_description()}", f"- Total: {total_s:.1f} s", "",
+             "Outputs: `table1.md`, `table2.md`, `tables.json` (NaN as null), `figure5.png`, `figure6.png`, "
+             "`figure7.png`, models under `models/<experiment>/<fold>/`.", "",
+             f"Ground-truth corrections (a perfect corrector, `xi = log(T*)`, eq. 1) are fused with Sigma_c = "
+             f"the linear corrector's residual covariance on the validation sequence / {TRUTH_SIGMA_C_SCALE:g}. "
+             f"Sigma_v of the pose graph: {args.sigma_v} (the VO's own covariances, or its training-set error "
+             f"spread).", "",
+             "## Time per stage", "", "| stage | seconds |", "|---|---:|",
+             *(f"| {s} | {t:.1f} |" for s, t in per_stage.items()), "",
+             "## Every step", "", "| stage | what | seconds |", "|---|---|---:|",
+             *(f"| {s} | {w} | {t:.1f} |" for s, w, t in log.done), "",
+             "## Models", "", *(f"- {k}: {v}" for k, v in status.items()), ""]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scale", choices=paths.SCALES, default=None,
+                        help="budget: small (default, $DPCLITE_SCALE) or full (paper: 30 epochs, the paper's network)")
+    parser.add_argument("--kitti", type=Path, default=None, metavar="ROOT",
+                        help="a KITTI odometry root (default $DPCLITE_KITTI; without either, the synthetic world)")
+    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results/)")
+    parser.add_argument("--epochs", type=int, default=None, help="training epochs (default 8 small, 30 full)")
+    parser.add_argument("--camera", choices=["colour", "gray"], default="colour",
+                        help="images the networks see (default colour; gray when the dataset has no colour images)")
+    parser.add_argument("--sigma-v", default="training", choices=["training", "vo"],
+                        help="pose-graph VO covariances (eq. 23): the spread of the VO's errors on the training "
+                             "sequences (default, as python -m dpclite correct) or the VO's own, which count pixel "
+                             "noise only and make the pose graph ignore even perfect corrections on distorted images")
+    parser.add_argument("--seed", type=int, default=0, help="training seed")
+
+
+def main(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    args.scale = args.scale or paths.scale()
+    if args.epochs is None:
+        args.epochs = 30 if args.scale == "full" else 8
+    if args.epochs < 1:
+        raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
+        args.kitti = paths.kitti_root()
+    args.preset = "paper" if args.scale == "full" else "small"
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out}: exists and is not a folder")
+    log, status = Stages(), {}
+    root, source = log.run("dataset", "the dataset", lambda: _dataset(args.kitti, args.scale))
+    out.mkdir(parents=True, exist_ok=True)
+    from dpclite.datasets.kitti import list_sequences
+
+    kitti = args.kitti is not None and set(experiment.PAPER_SEQUENCES) <= set(list_sequences(root))
+    roots = {"plain": root,
+             "distorted": log.run("distort", f"the distorted copy of {root} (eq. 29, cached)",
+                                  lambda: experiment.distorted_root(root))}
+    results = {exp: run_experiment(exp, r, args, log, status) for exp, r in roots.items()}
+    scores = {exp: score(r, log) for exp, r in results.items()}
+    from dpclite.evaluation import tables as tab
+
+    tables = build_tables(scores, results, kitti, args.epochs)
+
+    def write_tables():
+        for key, table in tables.items():
+            (out / f"{key}.md").write_text(tab.table_markdown(key, table))
+        (out / "tables.json").write_text(tab.tables_json(tables))
+    log.run("tables", f"{', '.join(tables)} into {out}", write_tables)
+    figures(results, out, log)
+    (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0))
+    print(f"paper: wrote {out}/table1.md, table2.md, tables.json, figure5-7.png and README.md "
+          f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    return 0

@@ -1,0 +1,168 @@
+"""``python -m dpclite paper``: Tables I-II (Markdown, JSON), figures 5-7, and the whole pipeline on a tiny world."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dpclite.evaluation import plots, tables
+from dpclite.geometry.lie import se3_exp
+
+ROW_KEYS = ["svo"] + [f"{c}/{f}" for c in tables.CORRECTED for f in ("posegraph", "none")]
+
+
+def _metrics(scale: float) -> dict:
+    return {"m_ate_trans_m": 1.5 * scale, "m_ate_rot_deg": 0.25 * scale, "seg_trans_pct": math.nan,
+            "seg_rot_millideg_per_m": 12.345 * scale, "c_ate_trans_m": 9.0, "c_ate_rot_deg": 1.0, "n_segments": 0}
+
+
+def _table(kitti: bool, seq: str = "02", distorted: bool = False) -> dict:
+    keys = ["svo", "svo-undistorted"] + ROW_KEYS[1:] if distorted else ROW_KEYS
+    rows = {k: _metrics(1.0 + i) for i, k in enumerate(keys)}
+    return {"title": "Table X", "caption": "segments every 10 frames (KITTI devkit)", "experiment": "plain",
+            "kitti": kitti, "seg_step": 10,
+            "sequences": {seq: {"label": seq, "length_m": 1234.0, "rows": rows}}}
+
+
+def test_paper_numbers_match_the_latex_source():
+    tex = Path(os.environ.get("DPCLITE_PAPER_TEX", "/nonexistent"))
+    if not tex.is_file():
+        pytest.skip("set DPCLITE_PAPER_TEX to the paper's dpc-net.tex to check the copied numbers")
+    assert tables.parse_paper_tables(tex.read_text()) == tables.PAPER
+
+
+def test_json_has_every_row_null_for_nan_and_the_papers_row():
+    doc = json.loads(tables.tables_json({"table1": _table(kitti=True, seq="00")}))  # strict JSON: no NaN
+    rows = doc["table1"]["sequences"]["00"]["rows"]
+    assert list(rows) == ROW_KEYS
+    assert rows["svo"]["seg_trans_pct"] is None and rows["svo"]["m_ate_trans_m"] == 1.5
+    assert rows["pose/none"]["fuse"] == "none" and rows["pose/posegraph"]["estimator"] == "S-VO + DPC-Net"
+    # on KITTI the paper's numbers are those of the same sequence and kind of row
+    assert rows["pose/posegraph"]["paper"] == {"00": {"m_ate_trans_m": 15.68, "m_ate_rot_deg": 3.07,
+                                                      "seg_trans_pct": 1.62, "seg_rot_millideg_per_m": 5.59}}
+    assert rows["linear/posegraph"]["paper"] is None and rows["truth/none"]["paper"] is None
+    # elsewhere all three of the paper's sequences, as a reference
+    ref = json.loads(tables.tables_json({"table1": _table(kitti=False)}))["table1"]["sequences"]["02"]["rows"]
+    assert sorted(ref["svo"]["paper"]) == ["00", "02", "05"]
+    assert ref["yaw/none"]["paper"]["05"]["m_ate_trans_m"] == 18.37
+
+
+def test_markdown_layout():
+    md = tables.table_markdown("table1", _table(kitti=True, seq="00"))
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    fused, unfused = md.split("## The same corrections unfused")
+    n_cols = 3 + 2 * len(tables.COLUMNS)
+    assert all(ln.count("|") == n_cols + 1 for ln in lines)
+    body = [ln.split("|")[1:-1] for ln in fused.splitlines() if ln.startswith("| ") and "Sequence" not in ln]
+    # the S-VO, the blind pair, the three DPC-Net losses, the ground truth (fused), the paper's dense row
+    assert [c[2].strip() for c in body] == ["---", "Constant", "Linear", "Pose", "Rotation", "Yaw",
+                                             "Pose (perfect)", "---"]
+    assert body[0][0].strip() == "00 (1.2 km)" and body[1][0].strip() == ""
+    assert [c.strip() for c in body[0][3:]] == ["1.50", "0.250", "—", "12.35", "60.22", "18.25", "2.88", "11.18"]
+    assert "Dense" in body[-1][1] and body[-1][3].strip() == "" and body[-1][-1].strip() == "5.42"
+    un = [ln.split("|")[1:-1] for ln in unfused.splitlines() if ln.startswith("| ") and "Sequence" not in ln]
+    assert [c[2].strip() for c in un] == ["Constant", "Linear", "Pose", "Rotation", "Yaw", "Pose (perfect)"]
+    # Table II: the undistorted S-VO row; no yaw in the paper's Table II
+    md2 = tables.table_markdown("table2", _table(kitti=False, distorted=True))
+    row = next(ln for ln in md2.splitlines() if "undistorted images" in ln).split("|")[1:-1]
+    assert all(c.strip() == "" for c in row[-4:])
+    yaw = next(ln for ln in md2.splitlines() if "| Yaw |" in ln).split("|")[1:-1]
+    assert all(c.strip() == "" for c in yaw[-4:])
+    pose = next(ln for ln in md2.splitlines() if "| Pose |" in ln).split("|")[1:-1]
+    assert pose[-4].strip() == "114.35 / 196.90 / 47.50"
+
+
+def _fake_trajectory(rng, n: int, noise: float) -> np.ndarray:
+    xi = np.zeros((n - 1, 6))
+    xi[:, 2] = 1.2
+    xi[:, 4] = 0.02
+    xi += noise * rng.standard_normal(xi.shape)
+    poses = [np.eye(4)]
+    for step in se3_exp(xi):
+        poses.append(poses[-1] @ step)
+    return np.stack(poses)
+
+
+def test_figures_write_pngs(rng, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    gt = {"00": _fake_trajectory(rng, 120, 0.0)}  # 143 m: the 100 m segments fit
+    est = {s: {"S-VO": _fake_trajectory(rng, 120, 0.01), "corrected": _fake_trajectory(rng, 120, 0.002)}
+           for s in gt}
+    series = plots.error_series(est["00"]["S-VO"], gt["00"])
+    assert series["c_ate_trans_m"].shape == (120,) and np.isfinite(series["seg_trans_pct"][0])
+    for name, fig in (("f5", plots.error_figure(gt, est)), ("f6", plots.topdown_figure(gt, est))):
+        path = plots.save(fig, tmp_path / f"{name}.png")
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+def test_bad_input_is_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys):
+    from dpclite.__main__ import main
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    (tmp_path / "file").write_text("x")
+    for argv, needle in ((["--kitti", str(tmp_path / "nowhere")], "nowhere"),
+                         (["--kitti", str(tmp_path), "--epochs", "0"], "--epochs"),
+                         (["--kitti", str(tmp_path), "--out", str(tmp_path / "file")], "file")):  # last --out wins
+        assert main(["paper", "--out", str(tmp_path / "results"), *argv]) == 2, argv
+        last = capsys.readouterr().err.strip().splitlines()[-1]
+        assert last.startswith("dpclite paper: error") and needle in last, last
+    assert not (tmp_path / "results").exists()  # nothing written on bad input
+
+
+@pytest.fixture(scope="module")
+def tiny_world(tmp_path_factory):
+    from dpclite.sim import synthetic_dataset
+
+    root = tmp_path_factory.mktemp("paperworld") / "w"
+    return synthetic_dataset("small", root=root, n_sequences=3, n_frames=40, colour=False)
+
+
+@pytest.mark.slow
+def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_path, monkeypatch, capsys):
+    from dpclite.__main__ import main
+
+    torch.set_num_threads(2)
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    monkeypatch.delenv("DPCLITE_KITTI", raising=False)
+    out = tmp_path / "results"
+    argv = ["paper", "--kitti", str(tiny_world), "--out", str(out), "--epochs", "1"]
+    t0 = time.perf_counter()
+    assert main(argv) == 0
+    first_s = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert "no colour images" in err and "paper: train:" in err
+    for name in ("table1.md", "table2.md", "tables.json", "figure5.png", "figure6.png", "figure7.png", "README.md"):
+        assert (out / name).stat().st_size > 0, name
+    doc = json.loads((out / "tables.json").read_text())
+    rows1 = doc["table1"]["sequences"]["02"]["rows"]
+    rows2 = doc["table2"]["sequences"]["02"]["rows"]
+    assert list(rows1) == ROW_KEYS and list(rows2) == ["svo", "svo-undistorted"] + ROW_KEYS[1:]
+    assert [rows2["svo-undistorted"][k] for k in tables.COLUMNS] == [rows1["svo"][k] for k in tables.COLUMNS]
+    # the perfect corrector, unfused, puts every window end on the ground truth: far below the S-VO
+    for rows in (rows1, rows2):
+        assert rows["truth/none"]["m_ate_trans_m"] < 0.5 * rows["svo"]["m_ate_trans_m"]
+    md = (out / "table1.md").read_text()
+    assert md.count("| 02 (") == 2 and "every 10 frames" in md
+    models = sorted((out / "models").rglob("*.pt"))
+    assert len(models) == 10  # 5 correctors x 2 experiments
+    nets = [p for p in models if p.stem in ("pose", "rotation", "yaw")]
+    stamps = {p: p.stat().st_mtime_ns for p in nets}
+
+    t0 = time.perf_counter()
+    assert main(argv) == 0
+    second_s = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert "trained" not in err and err.count("reused") == 6
+    assert {p: p.stat().st_mtime_ns for p in nets} == stamps
+    assert second_s < 0.7 * first_s, (first_s, second_s)
+    readme = (out / "README.md").read_text()
+    assert "python -m dpclite paper" in readme and "--epochs 1" in readme and "| train |" in readme
