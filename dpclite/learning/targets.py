@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dpclite.geometry.lie import se3_inv, se3_log
+from dpclite.geometry.lie import normalize, se3_inv, se3_log
 
 WINDOWS = ("all", "nonoverlapping")
 
@@ -76,7 +76,8 @@ def correction_samples(gt_poses, vo_poses, dps=(4,), windows: str = "all", seq_i
     """Targets ``T*_i = T_{i,i+dp} That_{i,i+dp}^-1`` (eq. 1) of one sequence.
 
     ``gt_poses``, ``vo_poses``: ``[M, 4, 4]`` poses ``T_0i`` of the same frames (the ground
-    truth re-based and, for a colour-camera VO, moved into that camera). ``dps``: window
+    truth re-based and, for a colour-camera VO, moved into that camera); both are projected
+    onto SE(3) first (``lie.normalize``). ``dps``: window
     lengths; ``windows``: see :func:`window_starts`. Raises ValueError when the trajectories
     disagree in length or give fewer than ``min_samples`` samples (a sequence too short for dp).
     """
@@ -85,6 +86,9 @@ def correction_samples(gt_poses, vo_poses, dps=(4,), windows: str = "all", seq_i
     if gt.ndim != 3 or gt.shape[1:] != (4, 4) or vo.shape != gt.shape:
         raise ValueError(f"sequence {seq_id or '?'}: ground truth {gt.shape} and VO {vo.shape} must both be "
                          f"[M, 4, 4] poses of the same frames")
+    # KITTI's 7-digit rotations are orthonormal to about 3e-7 only: project onto SE(3) first, so
+    # that eq. 4 holds exactly (exp(xi*^) That = T to rounding) and log is well defined
+    gt, vo = np.asarray(normalize(gt)), np.asarray(normalize(vo))
     m = gt.shape[0]
     starts, lengths = [], []
     for dp in dps:
