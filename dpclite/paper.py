@@ -14,7 +14,7 @@ radially distorted copy, eq. 29) and each of its folds:
    pose graph (eqs. 21-25) and unfused (replacement scheme), and the same with the
    ground-truth corrections (``xi = log(T*)``, eq. 1: a perfect corrector). Their Sigma_c is
    the linear corrector's residual covariance on the validation sequence divided by
-   :data:`TRUTH_SIGMA_C_SCALE` (100): trusted far more than any learned corrector, yet
+   :data:`TRUTH_SIGMA_C_SCALE` (1e4): trusted far more than any learned corrector, yet
    finite, so the pose graph stays well conditioned and the VO still shapes the frames
    inside each window. Sigma_v (eq. 23): the VO's own covariances (``--sigma-v vo``) or the
    spread of its errors on the training sequences (``--sigma-v training``);
@@ -42,7 +42,7 @@ from dpclite import experiment, paths
 CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
               "rotation": ("dpcnet", "so3"), "yaw": ("dpcnet", "yaw")}
 FUSES = ("posegraph", "none")
-TRUTH_SIGMA_C_SCALE = 100.0  # Sigma_c of the ground-truth corrections: the linear model's / 100
+TRUTH_SIGMA_C_SCALE = 1e4  # Sigma_c of the ground-truth corrections: the linear model's / 1e4 (chapter 7: /100 still lets the chained VO edges pull the fused end away)
 TABLES = {"plain": "table1", "distorted": "table2"}
 METRIC_KEYS = ("m_ate_trans_m", "m_ate_rot_deg", "seg_trans_pct", "seg_rot_millideg_per_m", "c_ate_trans_m",
                "c_ate_rot_deg", "n_segments", "seg_step")

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from dpclite.fusion.posegraph import (fuse_trajectory, pose_error, pose_error_jacobians,
-                                      relax_window, replace_trajectory)
+from dpclite.fusion.posegraph import (chained_variance_factor, error_autocorrelation, fuse_trajectory,
+                                      pose_error, pose_error_jacobians, relax_window, replace_trajectory)
 from dpclite.geometry.lie import se3_exp, se3_inv, se3_log
 from dpclite.geometry.trajectory import poses_from_relative, relative_from_poses
 
@@ -294,3 +294,72 @@ def test_replace_trajectory_bad_inputs_raise_value_error_naming_the_argument(rng
 def test_relax_window_bad_inputs(args, name):
     with pytest.raises(ValueError, match=name):
         relax_window(*args)
+
+
+# --------------------------------------------------------------------------- error statistics
+
+
+def ar1(rng, n, a, d=2):
+    """A stationary AR(1) sequence ``e_i = a e_{i-1} + w_i`` (autocorrelation ``a^k``)."""
+    e = np.zeros((n, d))
+    e[0] = rng.normal(size=d) / np.sqrt(1 - a * a)
+    w = rng.normal(size=(n, d))
+    for i in range(1, n):
+        e[i] = a * e[i - 1] + w[i]
+    return e
+
+
+@pytest.mark.parametrize("a", [0.0, 0.8])
+def test_error_autocorrelation_of_an_ar1_sequence(rng, a):
+    rho = error_autocorrelation(ar1(rng, 20000, a), 3)
+    assert rho.shape == (4, 2) and np.array_equal(rho[0], np.ones(2))
+    assert np.abs(rho - (a ** np.arange(4))[:, None]).max() < 0.03
+
+
+@pytest.mark.parametrize("a, dp", [(0.0, 3), (0.8, 3), (0.5, 5)])
+def test_chained_variance_factor_predicts_the_variance_of_window_sums(rng, a, dp):
+    e = ar1(rng, 60000, a)
+    sums = np.add.reduceat(e, np.arange(0, len(e), dp))[:-1]  # non-overlapping windows of dp
+    measured = sums.var(axis=0) / (dp * e.var(axis=0))
+    predicted = chained_variance_factor(error_autocorrelation(e, dp), dp)
+    assert np.allclose(predicted, measured, rtol=0.06), (predicted, measured)
+    if a == 0.0:
+        assert np.allclose(predicted, 1.0, atol=0.05)
+    else:
+        assert (predicted > 1.5).all()
+
+
+def test_chained_variance_factor_limits():
+    assert np.allclose(chained_variance_factor(np.ones((4, 3)), 4), 4.0)  # equal errors: dp
+    assert np.allclose(chained_variance_factor(np.vstack([np.ones((1, 3)), np.zeros((3, 3))]), 4), 1.0)  # white
+    assert np.allclose(chained_variance_factor(np.ones((1, 2)), 1), 1.0)
+
+
+@pytest.mark.parametrize("call, name", [
+    (lambda: error_autocorrelation(np.zeros((10, 2)), 2), "constant"),
+    (lambda: error_autocorrelation(np.ones((3, 2)).cumsum(0), 2), "too few"),
+    (lambda: error_autocorrelation(np.ones(10), 2), "errors"),
+    (lambda: error_autocorrelation(np.ones((10, 2)).cumsum(0), 0), "max_lag"),
+    (lambda: chained_variance_factor(np.ones((2, 2)), 3), "rho"),
+    (lambda: chained_variance_factor(np.ones((3, 2)), 0), "dp"),
+])
+def test_error_statistics_bad_inputs(call, name):
+    with pytest.raises(ValueError, match=name):
+        call()
+
+
+def test_fusion_covariances_sigma_v_scale():
+    from types import SimpleNamespace
+
+    from dpclite.learning.correct import fusion_covariances
+
+    sv, sc = SIGMA_V, 4.0 * SIGMA_V
+    model = SimpleNamespace(payload={"vo_error_covariance": sv.tolist(), "residual_covariance": sc.tolist()},
+                            source="model")
+    data = SimpleNamespace(seq_id="00", vo_covariances=None)
+    v1, c1 = fusion_covariances(model, data)
+    v3, c3 = fusion_covariances(model, data, "training", sigma_v_scale=3.0)
+    assert np.allclose(v1, sv) and np.allclose(v3, 3.0 * sv) and np.allclose(c3, sc) and np.allclose(c1, sc)
+    for bad in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="sigma_v_scale"):
+            fusion_covariances(model, data, "training", sigma_v_scale=bad)

@@ -54,6 +54,11 @@ radian take 7-11 steps in ``tests/test_posegraph.py``).
 sequence and chains them (a trailing partial window keeps the VO); :func:`replace_trajectory`
 is the unfused alternative in which each window's ``That_{i,i+dp}`` is simply replaced by the
 corrected one.
+
+Eq. 23 treats the ``dp`` VO edges of a window as independent: their chained covariance is about
+``dp Sigma_v``. :func:`error_autocorrelation` and :func:`chained_variance_factor` measure how far
+a VO's frame-to-frame errors are from that (correlated errors make the variance of a window's
+error grow faster than ``dp``; chapter 7).
 """
 
 from __future__ import annotations
@@ -67,7 +72,7 @@ from dpclite.geometry.lie import (check_pose, se3_adjoint, se3_exp, se3_inv,
 from dpclite.geometry.trajectory import poses_from_relative, relative_from_poses
 
 __all__ = ["RelaxResult", "pose_error", "pose_error_jacobians", "relax_window",
-           "fuse_trajectory", "replace_trajectory"]
+           "fuse_trajectory", "replace_trajectory", "error_autocorrelation", "chained_variance_factor"]
 
 # Levenberg-Marquardt damping: first value after a rejected pure Gauss-Newton step, growth
 # on rejection, shrink on acceptance (below LAMBDA_MIN it returns to pure Gauss-Newton).
@@ -413,3 +418,38 @@ def replace_trajectory(vo, corrections, dp, *, relative: bool = False) -> np.nda
         # last motion chosen so that T_{i,i+dp} = That_{i,i+dp-1} x = C_k That_{i,i+dp}
         out[i + dp - 1] = np.linalg.solve(inside, C[k] @ inside @ rel[i + dp - 1])
     return poses_from_relative(out)
+
+
+# --------------------------------------------------------------------------- error statistics
+
+
+def error_autocorrelation(errors, max_lag: int) -> np.ndarray:
+    """Autocorrelation ``rho_k`` (``k = 0..max_lag``) of each component of a sequence of error
+    vectors ``errors [N, d]`` (e.g. the VO's frame-to-frame errors ``log(T_{i,i+1} That_{i,i+1}^-1)``):
+    ``rho_k = mean((e_i - m)(e_{i+k} - m)) / var(e)`` with the sample mean ``m``; ``[max_lag + 1, d]``,
+    ``rho_0 = 1``. ValueError when ``N <= max_lag + 1`` or a component is constant."""
+    e = np.asarray(errors, dtype=np.float64)
+    if e.ndim != 2 or not np.isfinite(e).all():
+        raise ValueError(f"errors: expected a finite [N, d] array, got shape {list(e.shape)}")
+    max_lag = _check_positive_int(max_lag, "max_lag")
+    n = e.shape[0]
+    if n <= max_lag + 1:
+        raise ValueError(f"errors: {n} vectors are too few for lags up to {max_lag}")
+    c = e - e.mean(axis=0)
+    var = (c * c).mean(axis=0)
+    if (var <= 0.0).any():
+        raise ValueError(f"errors: component {int(np.argmax(var <= 0.0))} is constant (no autocorrelation)")
+    return np.stack([np.ones(e.shape[1])] + [(c[:-k] * c[k:]).mean(axis=0) / var for k in range(1, max_lag + 1)])
+
+
+def chained_variance_factor(rho, dp: int) -> np.ndarray:
+    """How much larger the variance of a sum of ``dp`` consecutive stationary errors is than ``dp``
+    times one error's variance, per component: ``1 + 2 sum_{k=1}^{dp-1} (1 - k/dp) rho_k``
+    (``rho [>= dp, d]`` from :func:`error_autocorrelation`). 1 for independent errors (the
+    assumption of eq. 23's chained edges), ``dp`` for errors equal across the window."""
+    r = np.asarray(rho, dtype=np.float64)
+    dp = _check_positive_int(dp, "dp")
+    if r.ndim != 2 or r.shape[0] < dp:
+        raise ValueError(f"rho: expected [>= {dp}, d] autocorrelations (lags 0..{dp - 1}), got {list(r.shape)}")
+    k = np.arange(1, dp)[:, None]
+    return 1.0 + 2.0 * ((1.0 - k / dp) * r[1:dp]).sum(axis=0)

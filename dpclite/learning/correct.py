@@ -169,17 +169,22 @@ def main(args: argparse.Namespace) -> int:
 BRIDGED_VARIANCE = 1.0  # m^2 / rad^2: a VO motion without a covariance (bridged frame) is barely trusted
 
 
-def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "training"):
+def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "training", sigma_v_scale: float = 1.0):
     """Sigma_v (eq. 23) and Sigma_c (eq. 24) of the pose graph, measured rather than guessed.
 
     ``sigma_v="vo"``: the VO's own per-frame covariances (inverse Gauss-Newton Hessian scaled
     by the residual variance); frames without one (the first, bridged ones) get
     ``BRIDGED_VARIANCE`` on the diagonal. ``"training"``: the spread of the VO's frame-to-frame
-    errors on the training sequences (stored with the model). Sigma_c: the second moment of
-    the corrector's residuals on the validation sequence (stored with the model; the
+    errors on the training sequences (stored with the model). ``sigma_v_scale``: a factor on
+    Sigma_v (default 1; an inflation chosen on the validation sequence, never on a test one,
+    for VO errors that are correlated across a window, chapter 7). Sigma_c: the second moment
+    of the corrector's residuals on the validation sequence (stored with the model; the
     training targets' covariance when the validation set was too small).
     """
     p = corrector.payload
+    scale = float(sigma_v_scale)
+    if not (np.isfinite(scale) and scale > 0.0):
+        raise ValueError(f"sigma_v_scale must be a positive number, got {sigma_v_scale!r}")
     if sigma_v == "vo":
         if data.vo_covariances is None:
             raise ValueError(f"sequence {data.seq_id}: the VO gave no covariances; use --sigma-v training")
@@ -195,4 +200,4 @@ def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "trainin
     sc = p.get("residual_covariance") or p.get("covariance")
     if sc is None:
         raise ValueError(f"{corrector.source}: no correction covariance stored; use --fuse none")
-    return sv, np.asarray(sc)
+    return scale * sv, np.asarray(sc)
