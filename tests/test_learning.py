@@ -90,8 +90,7 @@ def test_small_dpcnet_shapes_and_starts_at_the_identity(target, dim):
     with pytest.raises(ValueError, match="expects images"):
         net(torch.randn(3, 2, net.in_channels, 40, 160))
     res = DPCNet("small", 6, "pose", residual_dim=6)
-    assert torch.equal(res(x if x.shape[2] == 6 else torch.randn(3, 2, 6, 48, 160), torch.randn(3, 6)),
-                       torch.zeros(3, 6))
+    assert torch.equal(res(torch.randn(3, 2, 6, *res.input_size), torch.randn(3, 6)), torch.zeros(3, 6))
 
 
 @pytest.mark.slow
@@ -106,7 +105,7 @@ def test_paper_dpcnet_has_the_authors_layers():
 
 def _fake_data(rng, seq_id, m=60, bias=1.03):
     gt, vo = _drive(rng, m, bias=bias, noise=0.002)
-    frames = rng.integers(0, 256, (m, 2, 48, 160, 3), dtype=np.uint8)
+    frames = rng.integers(0, 256, (m, 2, *DPCNet("small").input_size, 3), dtype=np.uint8)
     return SequenceData(seq_id, gt, vo, frames)
 
 
@@ -164,6 +163,7 @@ def test_residual_model_starts_as_the_linear_corrector(rng):
     np.testing.assert_allclose(got, lin.predict(s.xi_vo), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_a_nan_loss_stops_training_and_keeps_the_checkpoint(rng, tmp_path, monkeypatch):
     from dpclite.learning import corrector
 

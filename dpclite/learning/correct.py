@@ -147,7 +147,9 @@ def main(args: argparse.Namespace) -> int:
     if args.dp < 1:
         raise ValueError(f"--dp must be >= 1, got {args.dp}")
     corrector = load_corrector(args.model)
-    camera, size = corrector.camera or "colour", corrector.size or (48, 160)
+    from dpclite.learning.dpcnet import PRESETS
+
+    camera, size = corrector.camera or "colour", corrector.size or PRESETS["small"].input_size
     if args.camera is not None and corrector.sees_images and args.camera != camera:
         raise ValueError(f"--camera {args.camera}: {args.model} was trained on the {camera} images")
     if args.size is not None and corrector.sees_images and parse_hw(args.size) != tuple(size):

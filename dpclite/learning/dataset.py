@@ -37,7 +37,7 @@ class SequenceData:
         return correction_samples(self.gt, self.vo, dps, windows, seq_id=self.seq_id)
 
 
-def load_sequence(root, seq_id: str, camera: str | None = "colour", size: tuple[int, int] = (48, 160),
+def load_sequence(root, seq_id: str, camera: str | None = "colour", size: tuple[int, int] = (32, 96),
                   vo_camera: str = "gray", progress: bool = True) -> SequenceData:
     """Ground truth, the (cached) S-VO over every frame with images, and the resized frames
     of the ``camera`` pair (none with ``camera=None``: a blind corrector needs no image)."""

@@ -17,8 +17,9 @@ Structure, as the paper and the authors' layers give it:
   identity correction exactly.
 
 Presets share this one code path: ``paper`` (the widths above, input 120 x 400, about
-196 M parameters) and ``small`` (the same layout, narrower and shallower, input 48 x 160,
-under 1 M parameters, trainable on a laptop CPU).
+196 M parameters) and ``small`` (the same layout, narrower and shallower, input 32 x 96,
+under 1 M parameters, trainable on a laptop CPU: 32 x 96 costs 2.5x fewer multiply-adds than
+48 x 160 and its last convolution still covers 1 x 3 cells, like the paper's 1 x 2).
 
 ``dpcnet-residual`` (beyond the paper) adds the VO's own estimate ``xi_hat`` late, after
 the convolutions: the image features and ``xi_hat`` go through a small head whose last
@@ -53,7 +54,7 @@ PRESETS = {
     "paper": Preset(tower=(64, 64, 128), tower_strides=(2, 2, 1), trunk=(256, 512, 1024, 4096, 4096),
                     input_size=(120, 400)),
     "small": Preset(tower=(16, 32, 32), tower_strides=(2, 2, 1), trunk=(64, 128, 192),
-                    input_size=(48, 160)),
+                    input_size=(32, 96)),
 }
 
 

@@ -2,7 +2,8 @@
 
 Training as in the paper (section "Training & Testing"): samples at every start frame for
 each dp of ``--dp`` (3 4 5; 2 3 4 on distorted images), Adam (the paper: learning rate
-1e-4, batch 64, 30 epochs; the CPU default uses fewer epochs and a larger rate), and the
+1e-4, batch 64, 30 epochs; the small preset's default: rate 1e-3, batch 16, 8 epochs, so that
+its few hundred samples still give a few hundred optimiser steps), and the
 kept model is the epoch with the lowest loss on the validation sequence (non-overlapping
 windows at the test dp). The SE(3) loss is weighted by the inverse covariance of the
 training targets (eqs. 2, 5-6), which is stored with the model.
@@ -46,7 +47,7 @@ class TrainConfig:
     val_dp: int | None = None          # default: the middle of dps (4 for 3 4 5, 3 for 2 3 4)
     preset: str = "small"
     epochs: int = 8
-    batch_size: int = 64
+    batch_size: int | None = None      # default: 64 for the paper preset (the paper's), 16 for small
     lr: float | None = None            # default: 1e-4 for the paper preset, 1e-3 for small
     size: tuple[int, int] | None = None  # (H, W); default the preset's input size
     camera: str = "colour"
@@ -57,6 +58,10 @@ class TrainConfig:
 
     def resolved_val_dp(self) -> int:
         return int(self.val_dp if self.val_dp is not None else sorted(self.dps)[len(self.dps) // 2])
+
+    def resolved_batch_size(self) -> int:
+        """More, smaller steps for the small preset: its few hundred samples give ~40 steps an epoch at 64."""
+        return int(self.batch_size if self.batch_size is not None else (64 if self.preset == "paper" else 16))
 
     def resolved_lr(self) -> float:
         return float(self.lr if self.lr is not None else (1e-4 if self.preset == "paper" else 1e-3))
@@ -219,7 +224,7 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
         history, start_epoch, best = last["history"], last["epoch"], last.get("best")
     train_set = CorrectionDataset(train, frames, norm, mono)
     val_set = CorrectionDataset(val, frames, norm, mono)
-    val_loader = DataLoader(val_set, batch_size=config.batch_size, shuffle=False, num_workers=0)
+    val_loader = DataLoader(val_set, batch_size=config.resolved_batch_size(), shuffle=False, num_workers=0)
 
     def run_epoch(loader, training: bool, epoch: int) -> float:
         model.train(training)
@@ -253,7 +258,7 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
         order = rng.permutation(n)
         if config.max_samples_per_epoch:
             order = order[: config.max_samples_per_epoch]
-        loader = DataLoader(torch.utils.data.Subset(train_set, order.tolist()), batch_size=config.batch_size,
+        loader = DataLoader(torch.utils.data.Subset(train_set, order.tolist()), batch_size=config.resolved_batch_size(),
                             shuffle=False, num_workers=0)
         tr = run_epoch(loader, True, epoch)
         va = run_epoch(val_loader, False, epoch)
@@ -313,9 +318,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--val-dp", type=int, default=None, help="validation window length (default: the middle --dp)")
     parser.add_argument("--preset", default="small", choices=["small", "paper"])
     parser.add_argument("--epochs", type=int, default=None, help="default 8 (small scale) or 30 (full scale, the paper)")
-    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--batch-size", type=int, default=None, help="default 16 (small preset) or 64 (paper preset, the paper's)")
     parser.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3 small, 1e-4 paper)")
-    parser.add_argument("--size", default=None, help="network input HxW (default: the preset's, 48x160 or 120x400)")
+    parser.add_argument("--size", default=None, help="network input HxW (default: the preset's, 32x96 or 120x400)")
     parser.add_argument("--camera", default="colour", choices=["gray", "colour"], help="images the network sees")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--resume", action="store_true", help="continue the interrupted run of --out")
