@@ -2,8 +2,10 @@
 
 Renders the frames of one default drive and reports the median time per stereo frame for
 the grayscale pair (cameras 0/1), the colour pair (2/3), and a complete dataset frame
-(all four cameras plus PNG encoding, as ``synthetic_dataset`` writes it). Prints the
-machine and its load average: on a shared machine other jobs slow every number down.
+(all four cameras plus PNG encoding, as ``synthetic_dataset`` writes it), and the grayscale
+pair with every effect of the ``kitti`` preset on (traffic, motion blur, sensor, auto-exposure,
+rig, bumps, hard facades; ``dpclite.sim_effects``), side by side with the clean pair. Prints
+the machine and its load average: on a shared machine other jobs slow every number down.
 
     python benchmarks/sim_bench.py [--frames 100] [--resolution half|full]
 """
@@ -20,10 +22,8 @@ import numpy as np
 
 from machine_info import machine_description
 
-from dpclite.sim import SimParams, T_cam_cam0, build_world, true_projections
+from dpclite.sim import SimParams, Sensor, T_cam_cam0, build_world, render_frame, render_setup, scale_params, true_projections
 from dpclite.sim_render import Camera, make_textures, render
-
-
 
 
 def main() -> None:
@@ -66,6 +66,24 @@ def main() -> None:
     print(f"grayscale stereo pair (cams 0/1): median {gray * 1e3:6.1f} ms  -> {1 / gray:5.1f} stereo frames/s")
     print(f"colour stereo pair    (cams 2/3): median {colour * 1e3:6.1f} ms  -> {1 / colour:5.1f} stereo frames/s")
     print(f"dataset frame (4 cams + PNG)    : median {full * 1e3:6.1f} ms  -> {1 / full:5.1f} frames/s")
+
+    # every effect of the kitti preset, grayscale pair (what the kitti preset writes), beside the clean pair
+    fx_params = SimParams(**{**scale_params("small", "kitti").__dict__, "n_frames": args.frames,
+                             "n_sequences": 1, "resolution": args.resolution, "seed": args.seed})
+    fx_world = build_world(fx_params, 0)
+    fx_textures = make_textures(args.seed, extra=True)
+    fx_cams, fx_T, _, P_nom, _ = render_setup(fx_params)
+    sensor = Sensor(fx_params, 0, args.frames, (H, W), P_nom[0])
+    rng = np.random.default_rng(0)
+    fx_times = []
+    for i in range(args.frames):
+        t = time.perf_counter()
+        imgs = render_frame(fx_world, fx_textures, fx_cams, fx_T, i, fx_params.exposure_ms / 1000.0)
+        sensor.expose(imgs, i, 1.0, rng)
+        fx_times.append(time.perf_counter() - t)
+    all_fx = statistics.median(fx_times)
+    print(f"grayscale pair, all kitti effects: median {all_fx * 1e3:6.1f} ms  -> {1 / all_fx:5.1f} stereo frames/s "
+          f"({all_fx / gray:.2f}x the clean pair's time)")
     print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__}")
 
 

@@ -15,7 +15,15 @@ Nuisances (each off by default) let later chapters study what an estimator gets 
 sensor noise, blur, exposure changes between frames, and a calibration file that differs
 from the true camera (the images always use the true one; the manifest records both).
 
-Command line: ``python -m dpclite simulate [--scale small|full] [--name NAME] ...``.
+Physical effects (:mod:`dpclite.sim_effects`, :mod:`dpclite.sim_traffic`; each off in the
+``clean`` preset, which is the default): an imperfect rig (true cameras slightly off the
+rectified model that ``calib.txt`` states), motion blur, shot and read noise, vignetting, a
+lagging auto-exposure under changing light, moving traffic, road bumps (in the exact poses),
+repetitive and bland facades. The ``kitti`` preset turns on a mix under which the course's
+S-VO errs about as much as S-VOs do on real KITTI (``synthetic_dataset(preset="kitti")``:
+six sequences of about a kilometre). :func:`effect_datasets` builds one dataset per effect.
+
+Command line: ``python -m dpclite simulate [--scale small|full] [--preset clean|kitti] [--name NAME] ...``.
 """
 
 from __future__ import annotations
@@ -37,7 +45,9 @@ import numpy as np
 
 from dpclite import paths
 from dpclite.datasets import kitti
+from dpclite.datasets import sim_effects as fx
 from dpclite.datasets.sim_render import Camera, Scene, make_textures, render
+from dpclite.datasets.sim_traffic import make_traffic, traffic_scene
 from dpclite.datasets.sim_world import (CAMERA_HEIGHT, add_markers, drive, populate, random_route, replay, resample_path,
                                road_grid, route_path, terrain)
 
@@ -69,6 +79,7 @@ class SimParams:
     v_max: float = 14.0  # m/s, the fastest cruise speed (the profile stays within 0..15 m/s)
     stop_every_m: float = 250.0  # mean distance between stops
     density: float = 1.0  # scales the number of cars, poles, trees, bushes
+    length_m: float = 0.0  # > 0: end each drive at the first frame this far along (at most n_frames frames)
     # nuisances (off by default)
     noise_sigma: float = 0.0  # gray levels, additive Gaussian sensor noise
     blur_sigma: float = 0.0  # px, Gaussian blur
@@ -80,6 +91,21 @@ class SimParams:
     replay: tuple[str, ...] = ()  # KITTI pose files to replay (one sequence each) instead of random drives
     markers: int = 0  # marker boards along the route (for the geometry check); 0 = none
     png_compression: int = 1
+    # physical effects (dpclite.sim_effects; all off = the clean preset)
+    rig_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad, right cameras' true rotation (about x, y, z)
+    rig_baseline_scale: float = 1.0  # true baselines = this x the nominal (calib.txt) ones
+    rig_focal_scale: float = 1.0  # true focal lengths = this x the nominal ones
+    exposure_ms: float = 0.0  # motion blur: exposure time (ms) over which the moving camera integrates
+    sensor_electrons: float = 0.0  # shot noise: electrons per gray level (variance I / this); 0 = none
+    read_noise: float = 0.0  # read noise std (gray levels)
+    vignetting: float = 0.0  # fraction of light lost at the image corners (1 - v rho^2)
+    light_sigma: float = 0.0  # log-std of a drifting scene illumination (clouds; 3 s correlation)
+    ae_tau_s: float = 0.0  # auto-exposure time constant (s); 0 = no auto-exposure (gain 1)
+    traffic: float = 0.0  # moving vehicles: 1 = a leading one a third of the time, an oncoming one every ~8 s
+    bumps_per_km: float = 0.0  # road bumps (pitch oscillations in the ground-truth poses)
+    bump_rad: float = 0.004  # their pitch amplitude (rad)
+    repetitive_fraction: float = 0.0  # facades replaced by an exactly repeating window bay
+    bland_fraction: float = 0.0  # facades replaced by almost textureless plaster
 
     def __post_init__(self):
         if self.resolution not in RESOLUTIONS:
@@ -88,6 +114,8 @@ class SimParams:
             raise ValueError(f"need n_sequences >= 1 and n_frames >= 2, got {self.n_sequences}, {self.n_frames}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.length_m < 0:
+            raise ValueError(f"length_m must be >= 0, got {self.length_m}")
         if not 0 < self.v_max <= 15:
             raise ValueError(f"v_max must be in (0, 15] m/s (KITTI-like speeds), got {self.v_max}")
         for name in ("noise_sigma", "blur_sigma", "exposure_sigma"):
@@ -106,22 +134,55 @@ class SimParams:
                 raise FileNotFoundError(f"replay: pose file {p} does not exist")
         if self.replay:
             self.n_sequences = len(self.replay)
+        self.rig_rotation = tuple(float(x) for x in self.rig_rotation)
+        if len(self.rig_rotation) != 3:
+            raise ValueError("rig_rotation must be three angles (rad) about x, y, z")
+        if self.rig_baseline_scale <= 0 or self.rig_focal_scale <= 0:
+            raise ValueError("rig_baseline_scale and rig_focal_scale must be > 0")
+        for name in ("exposure_ms", "sensor_electrons", "read_noise", "light_sigma", "ae_tau_s", "traffic",
+                     "bumps_per_km", "bump_rad"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("vignetting", "repetitive_fraction", "bland_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.repetitive_fraction + self.bland_fraction > 1:
+            raise ValueError("repetitive_fraction + bland_fraction must be <= 1")
 
     def to_json(self) -> dict:
+        """The parameters; effects at their clean values are left out (so clean manifests stay as they were)."""
         d = asdict(self)
         d["calib_principal_offset"] = list(self.calib_principal_offset)
         d["replay"] = list(self.replay)
+        on = set(fx.effects_on(self)) - {"bump_rad"}
+        if self.bumps_per_km > 0:
+            on.add("bump_rad")  # a bump amplitude matters only with bumps
+        if self.length_m == 0:
+            d.pop("length_m")  # not recorded at its default (older manifests do not have it)
+        for k in fx.CLEAN:
+            if k in on:
+                d[k] = list(getattr(self, k)) if isinstance(getattr(self, k), tuple) else getattr(self, k)
+            else:
+                d.pop(k)
         return d
 
 
-def scale_params(scale: str | None = None) -> SimParams:
-    """Default parameters for the budget knob: ``small`` (CI: 3 x 200 frames) or ``full`` (6 x 2500 frames)."""
+def scale_params(scale: str | None = None, preset: str | None = None) -> SimParams:
+    """Default parameters for the budget knob and a preset.
+
+    ``clean`` (default): ``small`` 3 x 200 frames, ``full`` 6 x 2500. ``kitti``: the effects of
+    :data:`dpclite.sim_effects.PRESETS` and six gray-only sequences, 1100 frames each
+    (about 0.8-1 km) at ``small`` and 2500 at ``full``.
+    """
     scale = scale or paths.scale()
     if scale not in paths.SCALES:
         raise ValueError(f"scale must be one of {paths.SCALES}, got {scale!r}")
-    if scale == "small":
-        return SimParams()
-    return SimParams(n_sequences=6, n_frames=2500)
+    preset = preset or "clean"
+    if preset not in fx.PRESETS:
+        raise ValueError(f"preset must be one of {sorted(fx.PRESETS)}, got {preset!r}")
+    base = {} if scale == "small" else {"n_sequences": 6, "n_frames": 2500}
+    base.update(fx.PRESET_SCALE.get(preset, {}).get(scale, {}))
+    return SimParams(**base, **fx.PRESETS[preset])
 
 
 # ----------------------------------------------------------------------------- cameras
@@ -199,6 +260,12 @@ class World:
     markers: np.ndarray | None = None  # [m, 3] marker centres in G
     ground_plane: bool = True  # False when the scene brings its own terrain (replayed drives)
     ground_y: object = None  # terrain height y at x-z points (replayed drives); None: flat, y = 0
+    vehicles: list = field(default_factory=list)  # moving traffic (dpclite.sim_traffic.Vehicle)
+
+    def scene_at(self, i: int):
+        """The scene at frame ``i``: the static one plus the vehicles there then."""
+        moving = traffic_scene(self.vehicles, i, self.ground_y) if self.vehicles else None
+        return self.scene if moving is None else Scene.concat([self.scene, moving])
 
 
 def build_world(params: SimParams, index: int) -> World:
@@ -232,6 +299,10 @@ def build_world(params: SimParams, index: int) -> World:
                 length *= 1.5
         else:  # pragma: no cover - the route grows geometrically
             raise RuntimeError("could not build a long enough route")
+        if params.length_m > 0:  # end the drive once it is long enough
+            dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dr.poses[:, :3, 3], axis=0), axis=1))])
+            n = int(np.searchsorted(dist, params.length_m)) + 1
+            dr = type(dr)(dr.poses[:n], dr.speed[:n], dr.path)
     markers = None
     if params.markers:
         lane = dr.poses[:, [0, 2], 3]
@@ -242,7 +313,18 @@ def build_world(params: SimParams, index: int) -> World:
         xz = lane[idx] + 1.2 * right
         markers = np.stack([xz[:, 0], np.full(len(idx), -2.6), xz[:, 1]], axis=1)
         scene = add_markers(scene, markers, -tang)
-    return World(scene, dr, roads, markers, ground_plane, ground_y)
+    # effects: each from its own random stream, so that switching one on changes nothing else
+    if params.bumps_per_km > 0:
+        poses, _ = fx.add_bumps(np.random.default_rng([params.seed, index, 3]), dr.poses, params.bumps_per_km,
+                                params.bump_rad)
+        dr = type(dr)(poses, dr.speed, dr.path)
+    if params.repetitive_fraction > 0 or params.bland_fraction > 0:
+        scene = fx.retexture(np.random.default_rng([params.seed, index, 5]), scene, params.repetitive_fraction,
+                             params.bland_fraction)
+    vehicles = []
+    if params.traffic > 0:
+        vehicles = make_traffic(np.random.default_rng([params.seed, index, 6]), dr.poses, dr.path, params.traffic)
+    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles)
 
 
 def _arc_and(path: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -252,28 +334,78 @@ def _arc_and(path: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return s[keep], np.asarray(values)[keep]
 
 
-def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: dict[int, np.ndarray], i: int):
-    """Images of frame ``i`` for every camera in ``cameras`` (cams 0/1 gray HxW, 2/3 RGB HxWx3)."""
+def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: dict[int, np.ndarray], i: int,
+                 exposure_s: float = 0.0):
+    """Images of frame ``i`` for every camera in ``cameras`` (cams 0/1 gray HxW, 2/3 RGB HxWx3).
+
+    ``exposure_s > 0``: motion blur over that exposure (float32 images, :func:`sim_effects.motion_blur`).
+    """
     T_c0_G = np.linalg.inv(world.drive.poses[i])
-    return {k: render(world.scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane)
-            for k, cam in cameras.items()}
+    scene = world.scene_at(i)
+    if exposure_s <= 0:
+        return {k: render(scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane)
+                for k, cam in cameras.items()}
+    xi = fx.camera_velocity(world.drive.poses, i)
+    out = {}
+    for k, cam in cameras.items():
+        img, iz = render(scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane,
+                         return_depth=True)
+        out[k] = fx.motion_blur(img, iz, cam.K, T_cam_c0[k], xi, exposure_s)
+    return out
+
+
+def render_setup(params: SimParams):
+    """The cameras the images are rendered with: ``(cameras, T_cam_c0, P_render, P_nominal, size)``.
+
+    ``P_nominal``: the rectified model (before any ``calib_*`` change); ``P_render``: the true
+    cameras, which differ from it only with a rig imperfection (:func:`sim_effects.rig_projections`).
+    """
+    P_nom, (W, H) = true_projections(params.resolution)
+    cams = [0, 1, 2, 3] if params.colour else [0, 1]
+    rig = params.rig_rotation != (0.0, 0.0, 0.0) or params.rig_baseline_scale != 1 or params.rig_focal_scale != 1
+    P_render = fx.rig_projections(P_nom, params) if rig else P_nom
+    cameras, T_cc0 = {}, {}
+    for k in cams:
+        if rig:
+            K, T = fx.split_projection(P_render[k])
+        else:
+            K, T = P_nom[k][:, :3], T_cam_cam0(P_nom[k])
+        cameras[k], T_cc0[k] = Camera(K, W, H), T
+    return cameras, T_cc0, P_render, P_nom, (W, H)
+
+
+def iter_frames(params: SimParams, index: int, world: World | None = None, sensor: "Sensor | None" = None,
+                stop: int | None = None):
+    """``(i, {camera: uint8 image})`` for frames 0, 1, ... of sequence ``index``, exactly as written
+    (gray HxW, colour RGB HxWx3); ``stop`` ends early (the auto-exposure needs the frames before)."""
+    world = world if world is not None else build_world(params, index)
+    textures = make_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
+    cameras, T_cc0, _, P_true, (W, H) = render_setup(params)
+    n = len(world.drive.poses) if stop is None else min(stop, len(world.drive.poses))
+    noise_rng = np.random.default_rng([params.seed, index, 2])
+    gains = exposure_gains(noise_rng, len(world.drive.poses), params.exposure_sigma)
+    sensor = sensor if sensor is not None else Sensor(params, index, len(world.drive.poses), (H, W), P_true[0])
+    for i in range(n):
+        images = render_frame(world, textures, cameras, T_cc0, i, params.exposure_ms / 1000.0)
+        if sensor.on:
+            images = sensor.expose(images, i, gains[i], noise_rng)
+        else:
+            images = {k: apply_nuisances(img, noise_rng, gains[i], params.noise_sigma, params.blur_sigma)
+                      for k, img in images.items()}
+        yield i, images
 
 
 def generate_sequence(params: SimParams, index: int, root: Path, progress: bool = False) -> dict:
     """Write sequence ``index`` (folder ``NN``) under ``root``; returns a summary for the manifest."""
     seq_id = f"{index:02d}"
     world = build_world(params, index)
-    textures = make_textures(params.seed)
-    P_true, (W, H) = true_projections(params.resolution)
-    cams = [0, 1, 2, 3] if params.colour else [0, 1]
-    cameras = {k: Camera(P_true[k][:, :3], W, H) for k in cams}
-    T_cc0 = {k: T_cam_cam0(P_true[k]) for k in cams}
+    cameras, T_cc0, _, P_true, (W, H) = render_setup(params)
+    cams = list(cameras)
     folder = root / "sequences" / seq_id
     for k in cams:
         (folder / f"image_{k}").mkdir(parents=True, exist_ok=True)
     n = len(world.drive.poses)
-    noise_rng = np.random.default_rng([params.seed, index, 2])
-    gains = exposure_gains(noise_rng, n, params.exposure_sigma)
+    sensor = Sensor(params, index, n, (H, W), P_true[0])
     flags = [cv2.IMWRITE_PNG_COMPRESSION, int(params.png_compression)]
     t0 = time.perf_counter()
 
@@ -284,10 +416,8 @@ def generate_sequence(params: SimParams, index: int, root: Path, progress: bool 
     # PNG encoding runs in a writer thread (OpenCV releases the GIL) while the next frame renders
     with ThreadPoolExecutor(max_workers=1) as pool:
         pending = []
-        for i in range(n):
-            images = render_frame(world, textures, cameras, T_cc0, i)
+        for i, images in iter_frames(params, index, world, sensor):
             for k, img in images.items():
-                img = apply_nuisances(img, noise_rng, gains[i], params.noise_sigma, params.blur_sigma)
                 if k >= 2:
                     img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)  # cv2 writes BGR; Sequence reads back RGB
                 pending.append(pool.submit(write, folder / f"image_{k}" / f"{i:06d}.png", img))
@@ -311,12 +441,50 @@ def generate_sequence(params: SimParams, index: int, root: Path, progress: bool 
     if world.markers is not None:
         T_0G = np.linalg.inv(world.drive.poses[0])
         summary["markers_cam0"] = (world.markers @ T_0G[:3, :3].T + T_0G[:3, 3]).tolist()
+    if world.vehicles:
+        summary["vehicles"] = {k: sum(v.kind == k for v in world.vehicles) for k in ("leading", "oncoming", "crossing")}
+    if sensor.on:
+        summary["mean_gain"] = round(float(np.mean(sensor.gains)), 3) if sensor.gains else 1.0
     return summary
 
 
+class Sensor:
+    """Illumination, vignetting, auto-exposure, shot and read noise of one sequence (sim_effects)."""
+
+    def __init__(self, params: SimParams, index: int, n: int, shape: tuple[int, int], P0: np.ndarray):
+        p = params
+        self.p = p
+        self.on = bool(p.sensor_electrons > 0 or p.read_noise > 0 or p.vignetting > 0 or p.light_sigma > 0
+                       or p.ae_tau_s > 0 or p.exposure_ms > 0)
+        self.light = fx.illumination(np.random.default_rng([p.seed, index, 4]), n, p.light_sigma)
+        self.rng = np.random.default_rng([p.seed, index, 7])
+        self.vig = fx.vignette(shape, p.vignetting, (P0[0, 2], P0[1, 2])) if p.vignetting > 0 else None
+        self.ae = fx.AutoExposure(p.ae_tau_s) if p.ae_tau_s > 0 else None
+        self.gains: list[float] = []
+
+    def expose(self, images: dict, i: int, extra_gain: float, noise_rng) -> dict:
+        """Radiance images of frame ``i`` (any dtype) -> uint8 sensor images (same keys)."""
+        p = self.p
+        rad = {k: img.astype(np.float32) * np.float32(self.light[i]) for k, img in images.items()}
+        if p.blur_sigma > 0:
+            rad = {k: cv2.GaussianBlur(r, (0, 0), p.blur_sigma) for k, r in rad.items()}
+        gain = 1.0
+        if self.ae is not None:
+            ref = rad[0] if self.vig is None else rad[0] * self.vig
+            gain = self.ae.gain(float(ref.mean()))
+        self.gains.append(gain)
+        out = {}
+        for k, r in rad.items():
+            img = fx.sensor_image(r, self.rng, gain * extra_gain, self.vig, p.sensor_electrons, p.read_noise)
+            if p.noise_sigma > 0:
+                img = np.clip(np.round(img + noise_rng.normal(0, p.noise_sigma, img.shape)), 0, 255).astype(np.uint8)
+            out[k] = img
+        return out
+
+
 # ----------------------------------------------------------------------------- dataset
-def _params_from(scale: str | None, params: dict) -> SimParams:
-    base = scale_params(scale)
+def _params_from(scale: str | None, params: dict, preset: str | None = None) -> SimParams:
+    base = scale_params(scale, preset)
     known = {f.name for f in fields(SimParams)}
     unknown = set(params) - known
     if unknown:
@@ -324,18 +492,22 @@ def _params_from(scale: str | None, params: dict) -> SimParams:
     return SimParams(**{**asdict(base), **params})
 
 
-def dataset_name(scale: str | None, p: SimParams) -> str:
-    """``small`` / ``full`` for a scale's defaults, else ``<scale>-<hash of the parameters>``."""
+def dataset_name(scale: str | None, p: SimParams, preset: str | None = None) -> str:
+    """``small`` / ``full`` for a scale's defaults (``small-kitti`` for a preset's), else
+    ``<scale>[-<preset>]-<hash of the parameters>``."""
     scale = scale or paths.scale()
-    if p.to_json() == scale_params(scale).to_json():
-        return scale
+    preset = preset or "clean"
+    prefix = scale if preset == "clean" else f"{scale}-{preset}"
+    if p.to_json() == scale_params(scale, preset).to_json():
+        return prefix
     digest = hashlib.sha1(json.dumps(p.to_json(), sort_keys=True).encode()).hexdigest()[:8]
-    return f"{scale}-{digest}"
+    return f"{prefix}-{digest}"
 
 
 def manifest_for(p: SimParams) -> dict:
-    P_true, size = true_projections(p.resolution)
-    P_written = written_projections(P_true, p)
+    P_nominal, size = true_projections(p.resolution)
+    P_written = written_projections(P_nominal, p)
+    P_true = render_setup(p)[2]  # the cameras the images come from (differs with a rig imperfection)
     from dpclite.cache import fingerprint
 
     wanted = {"sim_version": SIM_VERSION, "params": p.to_json(),
@@ -346,19 +518,20 @@ def manifest_for(p: SimParams) -> dict:
     return {**wanted, "fingerprint": fingerprint(wanted)}
 
 
-def synthetic_dataset(scale: str | None = None, *, name: str | None = None, root: str | Path | None = None,
-                      force: bool = False, progress: bool = False, **params) -> Path:
+def synthetic_dataset(scale: str | None = None, *, preset: str | None = None, name: str | None = None,
+                      root: str | Path | None = None, force: bool = False, progress: bool = False, **params) -> Path:
     """Root of the synthetic KITTI-layout dataset for ``scale`` (default: ``$DPCLITE_SCALE``) and ``params``.
 
     Generated on first call under ``data/synthetic/<name>/`` (or ``root``); a later call with
     the same parameters finds the same ``manifest.json`` and does nothing. ``params`` are the
-    fields of :class:`SimParams` (e.g. ``n_frames=100, noise_sigma=2.0``). A folder holding a
+    fields of :class:`SimParams` (e.g. ``n_frames=100, noise_sigma=2.0``) and override the
+    ``preset`` (``clean``, the default, or ``kitti``: :func:`scale_params`). A folder holding a
     dataset of other parameters is regenerated. Concurrent callers wait for one builder
     (a ``<root>.lock`` file holding its pid; a lock left by a dead process is broken).
     """
-    p = _params_from(scale, params)
+    p = _params_from(scale, params, preset)
     if root is None:
-        root = paths.data_dir() / "synthetic" / (name or dataset_name(scale, p))
+        root = paths.data_dir() / "synthetic" / (name or dataset_name(scale, p, preset))
     root = Path(root)
     wanted = manifest_for(p)
     manifest_path = root / "manifest.json"
@@ -439,21 +612,91 @@ def load_manifest(root: str | Path) -> dict:
     return json.loads(path.read_text())
 
 
+# ----------------------------------------------------------------------------- one dataset per effect
+#: Effect groups (one dataset each in :func:`effect_datasets`) and the fields each switches on.
+EFFECT_GROUPS = {
+    "rig": ("rig_rotation", "rig_baseline_scale", "rig_focal_scale"),
+    "motion_blur": ("exposure_ms",),
+    "sensor": ("sensor_electrons", "read_noise", "vignetting"),
+    "exposure": ("light_sigma", "ae_tau_s"),
+    "traffic": ("traffic",),
+    "bumps": ("bumps_per_km", "bump_rad"),
+    "texture": ("repetitive_fraction", "bland_fraction"),
+}
+
+
+def effect_params(effect: str, scale: str | None = None, preset: str = "kitti") -> dict:
+    """Keyword arguments of :func:`synthetic_dataset` for ``effect``: the preset's dataset size, only
+    that effect group at the preset's values (``clean``: none, ``kitti``: all)."""
+    kitti_p = scale_params(scale, preset).to_json()
+    clean = scale_params(scale, "clean")
+    size = {k: kitti_p.get(k, getattr(clean, k)) for k in ("n_sequences", "n_frames", "colour", "length_m")}
+    if effect == preset:
+        return {"preset": preset}
+    if effect == "clean":
+        return {"preset": "clean", **size}
+    if effect not in EFFECT_GROUPS:
+        raise ValueError(f"effect must be one of {['clean', *EFFECT_GROUPS, preset]}, got {effect!r}")
+    on = {k: getattr(scale_params(scale, preset), k) for k in EFFECT_GROUPS[effect]}
+    return {"preset": "clean", **size, **on}
+
+
+def effect_datasets(effects=None, scale: str | None = None, preset: str = "kitti", progress: bool = False,
+                    **overrides) -> dict[str, Path]:
+    """One dataset per effect (the ablation): ``{"clean": root, "rig": root, ..., "kitti": root}``.
+
+    Each has the ``preset``'s size and seed and only that effect group switched on at the
+    preset's values (:data:`EFFECT_GROUPS`); ``clean`` has none and ``kitti`` all of them.
+    ``overrides`` (e.g. ``n_sequences=2``) apply to every dataset. Cached like any dataset.
+    """
+    effects = list(effects) if effects is not None else ["clean", *EFFECT_GROUPS, preset]
+    out = {}
+    for e in effects:
+        kw = effect_params(e, scale, preset)
+        out[e] = synthetic_dataset(scale, progress=progress, **{**kw, **overrides})
+    return out
+
+
 # ----------------------------------------------------------------------------- CLI
-CLI_FLAGS = {"n_sequences": "--sequences", "n_frames": "--frames", "noise_sigma": "--noise", "blur_sigma": "--blur",
+CLI_FLAGS = {"n_sequences": "--sequences", "n_frames": "--frames", "length_m": "--length", "noise_sigma": "--noise", "blur_sigma": "--blur",
              "exposure_sigma": "--exposure", "calib_baseline_scale": "--calib-baseline-scale",
              "calib_focal_scale": "--calib-focal-scale", "calib_principal_offset": "--calib-principal-offset",
-             "replay": "--replay", "seed": "--seed", "resolution": "--resolution"}
+             "replay": "--replay", "seed": "--seed", "resolution": "--resolution",
+             "rig_rotation": "--rig-rotation", "rig_baseline_scale": "--rig-baseline-scale",
+             "rig_focal_scale": "--rig-focal-scale", "exposure_ms": "--exposure-ms",
+             "sensor_electrons": "--sensor-electrons", "read_noise": "--read-noise", "vignetting": "--vignetting",
+             "light_sigma": "--light", "ae_tau_s": "--ae-tau", "traffic": "--traffic", "bumps_per_km": "--bumps",
+             "bump_rad": "--bump-rad", "repetitive_fraction": "--repetitive", "bland_fraction": "--bland"}
+EFFECT_FLAGS = {  # field: (type, nargs, help)
+    "rig_rotation": (float, 3, "true right cameras rotated by these angles (rad, about x y z): vertical disparity"),
+    "rig_baseline_scale": (float, None, "true baselines = this x the calib.txt ones"),
+    "rig_focal_scale": (float, None, "true focal lengths = this x the calib.txt ones"),
+    "exposure_ms": (float, None, "motion blur: exposure time (ms)"),
+    "sensor_electrons": (float, None, "shot noise: electrons per gray level (0 = none)"),
+    "read_noise": (float, None, "read noise std (gray levels)"),
+    "vignetting": (float, None, "fraction of light lost in the image corners"),
+    "light_sigma": (float, None, "log-std of the drifting illumination"),
+    "ae_tau_s": (float, None, "auto-exposure time constant (s); 0 = none"),
+    "traffic": (float, None, "moving traffic density (1 = the kitti preset's)"),
+    "bumps_per_km": (float, None, "road bumps per km (pitch oscillations, in the poses)"),
+    "bump_rad": (float, None, "bump pitch amplitude (rad)"),
+    "repetitive_fraction": (float, None, "fraction of facades with an exactly repeating pattern"),
+    "bland_fraction": (float, None, "fraction of almost textureless facades"),
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = SimParams()
     parser.add_argument("--scale", choices=paths.SCALES, default=None, help="budget (default: $DPCLITE_SCALE or small)")
+    parser.add_argument("--preset", choices=sorted(fx.PRESETS), default=None,
+                        help="clean (default: no physical effects) or kitti (a mix under which the S-VO errs like on KITTI)")
     parser.add_argument("--name", default=None, help="dataset folder name under data/synthetic/ (default: from the parameters)")
     parser.add_argument("--out", default=None, help="write the dataset here instead of data/synthetic/<name>")
     parser.add_argument("--seed", type=int, default=None, help=f"world seed (default {d.seed})")
     parser.add_argument("--sequences", type=int, default=None, dest="n_sequences", help="number of sequences")
     parser.add_argument("--frames", type=int, default=None, dest="n_frames", help="frames per sequence (10 Hz)")
+    parser.add_argument("--length", type=float, default=None, dest="length_m",
+                        help="end each drive once it is this long (m), within --frames")
     parser.add_argument("--resolution", choices=sorted(RESOLUTIONS), default=None, help="image resolution (default half)")
     parser.add_argument("--no-colour", dest="colour", action="store_const", const=False, default=None,
                         help="skip the colour cameras 2/3 (faster)")
@@ -468,18 +711,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar=("DU", "DV"), help="calib.txt principal point shift (px)")
     parser.add_argument("--replay", nargs="+", default=None, metavar="POSES.txt",
                         help="replay these KITTI pose files (one sequence each) instead of random drives")
+    for field_name, (typ, nargs, text) in EFFECT_FLAGS.items():
+        parser.add_argument(CLI_FLAGS[field_name], type=typ, nargs=nargs, default=None, dest=field_name, help=text)
     parser.add_argument("--force", action="store_true", help="regenerate even when the cache matches")
 
 
 def main(args: argparse.Namespace) -> int:
-    keys = ("seed", "n_sequences", "n_frames", "resolution", "colour", "noise_sigma", "blur_sigma",
+    keys = ("seed", "n_sequences", "n_frames", "length_m", "resolution", "colour", "noise_sigma", "blur_sigma",
             "exposure_sigma", "calib_baseline_scale", "calib_focal_scale", "calib_principal_offset", "replay")
-    params = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
-    if "replay" in params:
-        params["replay"] = tuple(params["replay"])
+    keys = keys + tuple(EFFECT_FLAGS)
+    params = {k: getattr(args, k, None) for k in keys if getattr(args, k, None) is not None}
+    for k in ("replay", "rig_rotation"):
+        if k in params:
+            params[k] = tuple(params[k])
     t0 = time.perf_counter()
     try:
-        root = synthetic_dataset(args.scale, name=args.name, root=args.out, force=args.force, progress=True, **params)
+        root = synthetic_dataset(args.scale, preset=getattr(args, "preset", None), name=args.name, root=args.out,
+                                 force=args.force, progress=True, **params)
     except ValueError as err:  # name the command-line flags, not the SimParams fields
         message = str(err)
         for field_name, flag in CLI_FLAGS.items():

@@ -33,6 +33,10 @@ MATERIALS = {
     "pole": ((256, 256), 0.01),
     "marking": ((64, 512), 0.01),
     "marker": ((128, 128), 0.01),
+    # hard-to-match facades (dpclite.sim_effects.retexture; their own random stream, so the
+    # textures above do not change)
+    "facade_repeat": ((1024, 2048), 0.02),
+    "facade_bland": ((1024, 2048), 0.02),
 }
 MATERIAL_IDS = {name: i for i, name in enumerate(MATERIALS)}
 #: The marker texture: a bright Gaussian spot of this standard deviation (texels) on a dark board.
@@ -181,6 +185,24 @@ def _marking(rng, shape):
     return _colourise(np.clip(g, 0, 255), (240, 240, 230))
 
 
+def _facade_repeat(rng, shape):
+    """One window bay (1.5 m x 1.5 m) repeated exactly: every window looks like its neighbours."""
+    h, w = shape
+    bay = 75  # texels (1.5 m)
+    tile = 175 + _octaves(rng, (bay, bay), [(8, 3)], periodic=True)
+    cv2.rectangle(tile, (14, 12), (60, 58), 215.0, -1)
+    cv2.rectangle(tile, (20, 18), (54, 52), 50.0, -1)
+    cv2.line(tile, (37, 18), (37, 52), 215.0, 2)
+    g = np.tile(tile, (h // bay + 1, w // bay + 1))[:h, :w]
+    return _colourise(np.clip(g, 0, 255), tuple(rng.uniform([170, 160, 140], [220, 210, 190])))
+
+
+def _facade_bland(rng, shape):
+    """Smooth plaster with almost no texture (a few faint stains; no windows)."""
+    g = 180 + _octaves(rng, shape, [(512, 6), (128, 2)])
+    return _colourise(np.clip(g, 0, 255), tuple(rng.uniform([180, 170, 150], [230, 220, 200])))
+
+
 def _marker(shape):
     h, w = shape
     y, x = np.mgrid[0:h, 0:w].astype(np.float64)
@@ -208,9 +230,14 @@ def _pyramid(img: np.ndarray, min_size: int = 8) -> list[np.ndarray]:
 
 
 @lru_cache(maxsize=4)
-def make_textures(seed: int) -> Textures:
-    """Generate every material's texture from ``seed`` (deterministic; 1-3 s on the 2-core course machine)."""
+def make_textures(seed: int, extra: bool = False) -> Textures:
+    """Generate every material's texture from ``seed`` (deterministic; 1-3 s on the 2-core course machine).
+
+    ``extra``: also the hard-to-match facades (their own random stream; without it they are
+    placeholders, the plaster facade, never drawn by a scene that does not use them).
+    """
     rng = np.random.default_rng([seed, 7919])
+    rng_extra = np.random.default_rng([seed, 7920])  # materials added later: the first ones stay the same
     makers = {
         "ground": lambda s: _ground(rng, s),
         "facade_brick": lambda s: _facade(rng, s, "brick"),
@@ -221,9 +248,15 @@ def make_textures(seed: int) -> Textures:
         "pole": lambda s: _pole(rng, s),
         "marking": lambda s: _marking(rng, s),
         "marker": lambda s: _marker(s),
+        "facade_repeat": lambda s: _facade_repeat(rng_extra, s),
+        "facade_bland": lambda s: _facade_bland(rng_extra, s),
     }
     gray, rgb = [], []
     for name, (shape, _) in MATERIALS.items():
+        if name in ("facade_repeat", "facade_bland") and not extra:
+            rgb.append(rgb[MATERIAL_IDS["facade_plaster"]])
+            gray.append(gray[MATERIAL_IDS["facade_plaster"]])
+            continue
         colour = makers[name](shape)
         rgb.append(_pyramid(colour))
         gray.append([cv2.cvtColor(level, cv2.COLOR_RGB2GRAY) for level in rgb[-1]])

@@ -1,0 +1,78 @@
+"""Benchmark of the default experiment's data: build the kitti-preset synthetic dataset, a
+radially distorted copy (``python -m dpclite distort``) and the S-VO over every sequence.
+
+Each stage is timed once (wall clock, seconds) into a fresh folder, so nothing is read from
+a cache; the VO runs without its cache too. Prints the machine first: on a shared machine
+other jobs slow every number down. The goal is about 5 minutes for all three on the 2-core
+course machine.
+
+    python benchmarks/dataset_bench.py [--preset kitti] [--sequences N] [--frames N] [--out DIR] [--keep]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from machine_info import machine_description
+
+from dpclite import kitti
+from dpclite.datasets.distortion import distort_dataset
+from dpclite.evaluation import metrics
+from dpclite.sim import load_manifest, synthetic_dataset
+from dpclite.vo import run_vo
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="kitti", choices=("clean", "kitti"))
+    parser.add_argument("--sequences", type=int, default=None, help="override the preset's number of sequences")
+    parser.add_argument("--frames", type=int, default=None, help="override the preset's frames per sequence")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--out", default=None, help="folder for the datasets (default: a temporary one)")
+    parser.add_argument("--keep", action="store_true", help="keep the datasets")
+    args = parser.parse_args()
+    print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__}")
+    over = {k: v for k, v in (("n_sequences", args.sequences), ("n_frames", args.frames), ("seed", args.seed))
+            if v is not None}
+    base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dpclite-dataset-bench-"))
+    base.mkdir(parents=True, exist_ok=True)
+    try:
+        t0 = time.perf_counter()
+        root = synthetic_dataset("small", preset=args.preset, root=base / "sim", force=True, **over)
+        t_build = time.perf_counter() - t0
+        manifest = load_manifest(root)
+        n_frames = sum(s["n_frames"] for s in manifest["sequences"].values())
+        print(f"build  : {t_build:7.1f} s  ({len(manifest['sequences'])} sequences, {n_frames} stereo frames, "
+              f"{n_frames / t_build:.1f} frames/s)", flush=True)
+        t0 = time.perf_counter()
+        distort_dataset(root, base / "sim-distorted", force=True)
+        t_dist = time.perf_counter() - t0
+        print(f"distort: {t_dist:7.1f} s", flush=True)
+        t0 = time.perf_counter()
+        for sid in kitti.list_sequences(root):
+            seq = kitti.Sequence(root, sid)
+            t1 = time.perf_counter()
+            res = run_vo(seq, camera="gray")
+            ev = metrics.evaluate_trajectory(res.poses, seq.poses)
+            print(f"  vo {sid}: {time.perf_counter() - t1:6.1f} s, {metrics.trajectory_distances(seq.poses)[-1]:6.0f} m, "
+                  f"segment errors {ev['seg_trans_pct']:.2f} % and {ev['seg_rot_millideg_per_m']:.1f} millideg/m",
+                  flush=True)
+        t_vo = time.perf_counter() - t0
+        print(f"vo     : {t_vo:7.1f} s")
+        total = t_build + t_dist + t_vo
+        print(f"total  : {total:7.1f} s ({total / 60:.1f} min; goal about 5 min)")
+        print(machine_description())
+    finally:
+        if not args.keep and not args.out:
+            shutil.rmtree(base, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,346 @@
+"""Physical effects of a real camera rig and a real drive, rendered into the synthetic images.
+
+Each effect is a field of :class:`dpclite.sim.SimParams` that is off (its neutral value) in
+the ``clean`` preset; ``kitti`` switches a mix on (:data:`PRESETS`). Everything happens in
+what the cameras see or in the ground-truth motion itself (so the poses stay exact), never in
+the estimator or in a corrupted estimate:
+
+- **rig imperfection** (:func:`rig_projections`): the true cameras differ slightly from the
+  rectified model written to ``calib.txt`` (right cameras rotated by ``rig_rotation``, true
+  baselines ``rig_baseline_scale`` and focal lengths ``rig_focal_scale`` times the nominal
+  ones): a vertical disparity of about ``f * rig_rotation[0]`` px, depths and rotations
+  scaled. The opposite of the ``calib_*`` options, which write a wrong file.
+- **motion blur** (:func:`motion_blur`): the image integrated over ``exposure_ms`` while the
+  camera moves; each pixel is averaged along its own flow (from the rendered inverse depth and
+  the camera's velocity at that frame), symmetric about the frame time, so a blurred point's
+  centroid stays where the ground truth projects it.
+- **sensor** (:func:`sensor_image`): vignetting, shot noise (variance ``I / sensor_electrons``)
+  plus read noise, and an **auto-exposure** (:func:`auto_exposure_gains`) that follows the
+  scene's brightness (which changes with the view and with a drifting illumination,
+  :func:`illumination`) with a first-order lag of time constant ``ae_tau_s``.
+- **traffic** (:mod:`dpclite.sim_traffic`): vehicles that move on their own.
+- **car dynamics** (:func:`add_bumps`): fast pitch oscillations on road bumps, in the poses.
+- **hard texture** (:func:`retexture`): repetitive and almost textureless facades.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import cv2
+
+from dpclite.geometry.lie import se3_exp, se3_log, so3_exp
+
+# ----------------------------------------------------------------------------- presets
+#: Effect fields of SimParams and their neutral (clean) values.
+CLEAN = {
+    "rig_rotation": (0.0, 0.0, 0.0),
+    "rig_baseline_scale": 1.0,
+    "rig_focal_scale": 1.0,
+    "exposure_ms": 0.0,
+    "sensor_electrons": 0.0,
+    "read_noise": 0.0,
+    "vignetting": 0.0,
+    "light_sigma": 0.0,
+    "ae_tau_s": 0.0,
+    "traffic": 0.0,
+    "bumps_per_km": 0.0,
+    "bump_rad": 0.004,
+    "repetitive_fraction": 0.0,
+    "bland_fraction": 0.0,
+}
+
+#: Presets: each maps effect fields to values. ``kitti``'s mix was tuned (seed 100, and seed
+#: 2018's sequences 00-02) so that the course's S-VO (gray pair) errs in real S-VOs' range on
+#: KITTI, 1.5-3.5 % and 6-15 millideg/m mean segment errors; on seed 2018's sequences 03-05
+#: (not tuned on) it measured 1.9 % and 7.0 millideg/m on average (0.75-3.4 %, 3.9-10.3 per
+#: sequence). ``benchmarks/dataset_bench.py`` measures the whole default dataset.
+PRESETS = {
+    "clean": {},
+    "kitti": {
+        "rig_rotation": (0.0012, 0.0004, 0.0006),
+        "rig_baseline_scale": 1.006,
+        "rig_focal_scale": 1.004,
+        "exposure_ms": 8.0,
+        "sensor_electrons": 30.0,
+        "read_noise": 1.5,
+        "vignetting": 0.3,
+        "light_sigma": 0.15,
+        "ae_tau_s": 0.4,
+        "traffic": 0.6,
+        "bumps_per_km": 20.0,
+        "bump_rad": 0.004,
+        "repetitive_fraction": 0.25,
+        "bland_fraction": 0.2,
+    },
+}
+#: What the kitti preset changes in the dataset's size (the small scale; full keeps KITTI lengths).
+#: Small: six sequences that end at 850 m (about 1000-1300 frames); full: KITTI-like lengths.
+PRESET_SCALE = {"kitti": {"small": {"n_sequences": 6, "n_frames": 1800, "length_m": 850.0, "colour": False},
+                          "full": {"n_sequences": 6, "n_frames": 2500, "colour": False}}}
+
+
+def effects_on(params) -> list[str]:
+    """Names of the effect fields of ``params`` that differ from the clean values."""
+    return [k for k, v in CLEAN.items() if _as_cmp(getattr(params, k)) != _as_cmp(v)]
+
+
+def _as_cmp(v):
+    return tuple(float(x) for x in v) if isinstance(v, (tuple, list)) else float(v)
+
+
+# ----------------------------------------------------------------------------- rig
+def rig_projections(P_nominal: dict[int, np.ndarray], params) -> dict[int, np.ndarray]:
+    """The true cameras (3x4, camera-0 coordinates) when the rig is imperfect.
+
+    Left cameras keep their place; right cameras (1, 3) sit ``rig_baseline_scale`` times as
+    far from their left camera and are rotated by ``so3_exp(rig_rotation)`` about their own
+    centre; every focal length is ``rig_focal_scale`` times the nominal one. A rotation ``a``
+    about x shifts the right image by about ``f tan(a)`` rows: a vertical disparity.
+    """
+    R_err = so3_exp(np.asarray(params.rig_rotation, float))
+    out = {}
+    for left, right in ((0, 1), (2, 3)):
+        if left not in P_nominal:
+            continue
+        K = P_nominal[left][:, :3].copy()
+        K[0, 0] *= params.rig_focal_scale
+        K[1, 1] *= params.rig_focal_scale
+        t_left = np.linalg.solve(P_nominal[left][:, :3], P_nominal[left][:, 3])
+        t_right = np.linalg.solve(P_nominal[right][:, :3], P_nominal[right][:, 3])
+        t_right = t_left + params.rig_baseline_scale * (t_right - t_left)
+        out[left] = K @ np.column_stack([np.eye(3), t_left])
+        out[right] = K @ R_err @ np.column_stack([np.eye(3), t_right])
+    return out
+
+
+def split_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``P = K [R | t]`` with K upper triangular (positive diagonal): returns (K, T_cam_c0 4x4)."""
+    M = P[:, :3]
+    # RQ decomposition via QR of the flipped transpose
+    flip = np.eye(3)[::-1]
+    Q, U = np.linalg.qr((flip @ M).T)
+    K = flip @ U.T @ flip
+    R = flip @ Q.T
+    S = np.diag(np.sign(np.diag(K)))
+    K, R = K @ S, S @ R
+    if np.linalg.det(R) < 0:  # pragma: no cover - P of a real camera has det(M) > 0
+        R = -R
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.linalg.solve(K, P[:, 3])
+    return K / K[2, 2], T
+
+
+# ----------------------------------------------------------------------------- motion blur
+def camera_velocity(poses: np.ndarray, i: int, dt: float = 0.1) -> np.ndarray:
+    """Camera-0 twist at frame ``i`` (se(3), per second, in frame i): central difference of the poses.
+
+    ``X_{i+s} = exp(-s xi^) X_i`` moves a point of frame i's camera coordinates to time i + s.
+    """
+    n = len(poses)
+    fwd = se3_log(np.linalg.inv(poses[i]) @ poses[min(i + 1, n - 1)]) / dt if i + 1 < n else None
+    bwd = -se3_log(np.linalg.inv(poses[i]) @ poses[max(i - 1, 0)]) / dt if i > 0 else None
+    if fwd is None and bwd is None:
+        return np.zeros(6)
+    if fwd is None:
+        return bwd
+    if bwd is None:
+        return fwd
+    return 0.5 * (fwd + bwd)
+
+
+def blur_flow(inv_depth: np.ndarray, K: np.ndarray, T_move: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel flow (du, dv) of every pixel whose point moves by ``T_move`` (camera coordinates).
+
+    Homogeneous back-projection ``[K^-1 (u, v, 1), 1/z]`` handles the sky (1/z = 0: rotation only).
+    """
+    H, W = inv_depth.shape
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    Kinv = np.linalg.inv(K).astype(np.float32)
+    x = Kinv[0, 0] * u + Kinv[0, 1] * v + Kinv[0, 2]
+    y = Kinv[1, 1] * v + Kinv[1, 2]
+    R, t = T_move[:3, :3].astype(np.float32), T_move[:3, 3].astype(np.float32)
+    X = R[0, 0] * x + R[0, 1] * y + R[0, 2] + t[0] * inv_depth
+    Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] + t[1] * inv_depth
+    Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] + t[2] * inv_depth
+    Z = np.maximum(Z, 1e-3)
+    u2 = K[0, 0] * X / Z + K[0, 1] * Y / Z + K[0, 2]
+    v2 = K[1, 1] * Y / Z + K[1, 2]
+    return (u2 - u).astype(np.float32), (v2 - v).astype(np.float32)
+
+
+def motion_blur(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_c0: np.ndarray, xi: np.ndarray,
+                exposure_s: float, max_samples: int = 9) -> np.ndarray:
+    """Average ``img`` along each pixel's flow over the exposure ``[-exposure_s / 2, exposure_s / 2]``.
+
+    ``xi``: the camera-0 twist (per second, :func:`camera_velocity`); ``T_cam_c0`` moves it into
+    this camera. The flow at the exposure's end is computed exactly from the rendered inverse
+    depth and scaled linearly over the samples (symmetric, so centroids stay put); the number of
+    samples grows with the longest flow (one per pixel of smear, at most ``max_samples``).
+    Returns float32. The flow is the camera's: vehicles' own motion is not smeared.
+    """
+    if exposure_s <= 0:
+        return img.astype(np.float32)
+    half = se3_exp(-0.5 * exposure_s * np.asarray(xi, float))  # c0 at t -> c0 at t + exposure/2
+    T = T_cam_c0 @ half @ np.linalg.inv(T_cam_c0)
+    du, dv = blur_flow(inv_depth, K, T)
+    longest = float(np.sqrt(du * du + dv * dv).max()) * 2.0
+    n = int(min(max(np.ceil(longest) + 1, 1), max_samples))
+    src = img.astype(np.float32)
+    if n <= 1:
+        return src
+    H, W = inv_depth.shape
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    acc = np.zeros_like(src)
+    # the point seen at pixel p at time t + s sits at p + flow_s(p) at t: sample there (gather)
+    for a in np.linspace(-1.0, 1.0, n, dtype=np.float32):
+        acc += cv2.remap(src, u - a * du, v - a * dv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return acc / n
+
+
+# ----------------------------------------------------------------------------- sensor
+def vignette(shape: tuple[int, int], strength: float, centre: tuple[float, float] | None = None) -> np.ndarray:
+    """Relative illumination ``1 - strength * rho^2`` (rho = 1 at the image corners), float32 [H, W]."""
+    H, W = shape
+    cu, cv_ = centre if centre is not None else ((W - 1) / 2, (H - 1) / 2)
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    r2 = (u - cu) ** 2 + (v - cv_) ** 2
+    corner = max((cu ** 2 + cv_ ** 2), ((W - 1 - cu) ** 2 + (H - 1 - cv_) ** 2), (cu ** 2 + (H - 1 - cv_) ** 2),
+                 ((W - 1 - cu) ** 2 + cv_ ** 2))
+    return (1.0 - strength * r2 / corner).astype(np.float32)
+
+
+def illumination(rng: np.random.Generator, n: int, sigma: float, corr_s: float = 3.0, dt: float = 0.1) -> np.ndarray:
+    """Scene illumination per frame: ``exp`` of an AR(1) process (log-std ``sigma``, correlation ``corr_s``)."""
+    if sigma == 0:
+        return np.ones(n)
+    a = np.exp(-dt / corr_s)
+    x = np.zeros(n)
+    x[0] = rng.normal(0, sigma)
+    e = rng.normal(0, sigma * np.sqrt(1 - a * a), n)
+    for k in range(1, n):
+        x[k] = a * x[k - 1] + e[k]
+    return np.exp(x)
+
+
+def auto_exposure_gains(brightness: np.ndarray, tau_s: float, target: float = 110.0, dt: float = 0.1,
+                        max_gain: float = 4.0) -> np.ndarray:
+    """Gains of an auto-exposure that lags behind the scene ``brightness`` (mean gray level at gain 1).
+
+    The log gain relaxes towards ``log(target / brightness)`` with time constant ``tau_s``, using
+    the frame before (a real auto-exposure meters the last image): after a step in brightness
+    at frame k the remaining log-gain error decays as ``exp(-(i - k - 1) dt / tau_s)``.
+    ``tau_s = 0``: the gain is right at every frame (no lag).
+    """
+    b = np.maximum(np.asarray(brightness, float), 1e-3)
+    want = np.clip(np.log(target / b), -np.log(max_gain), np.log(max_gain))
+    if tau_s <= 0:
+        return np.exp(want)
+    alpha = 1.0 - np.exp(-dt / tau_s)
+    g = np.empty(len(b))
+    g[0] = want[0]
+    for i in range(1, len(b)):
+        g[i] = g[i - 1] + alpha * (want[i - 1] - g[i - 1])
+    return np.exp(g)
+
+
+class AutoExposure:
+    """The online form of :func:`auto_exposure_gains` (one frame at a time, while rendering)."""
+
+    def __init__(self, tau_s: float, target: float = 110.0, dt: float = 0.1, max_gain: float = 4.0):
+        self.alpha = 1.0 if tau_s <= 0 else 1.0 - np.exp(-dt / tau_s)
+        self.target, self.max_gain = target, max_gain
+        self.log_gain = None
+        self.pending = None  # the last frame's wanted log gain
+
+    def gain(self, brightness: float) -> float:
+        """Gain for this frame, given its brightness at gain 1 (metered now, used from the next frame)."""
+        want = float(np.clip(np.log(self.target / max(brightness, 1e-3)), -np.log(self.max_gain),
+                             np.log(self.max_gain)))
+        if self.log_gain is None:
+            self.log_gain = want
+        elif self.alpha >= 1.0:
+            self.log_gain = want
+        else:
+            self.log_gain += self.alpha * (self.pending - self.log_gain)
+        self.pending = want
+        return float(np.exp(self.log_gain))
+
+
+def sensor_image(radiance: np.ndarray, rng: np.random.Generator, gain: float, vignetting: np.ndarray | None,
+                 electrons: float, read_noise: float) -> np.ndarray:
+    """Expose ``radiance`` (float gray levels at gain 1): vignetting, gain, shot and read noise; uint8.
+
+    Shot noise: variance ``I / electrons`` gray levels^2 at level I (``electrons`` per gray level;
+    0 = none), read noise: std ``read_noise`` levels; then rounding and clipping to 0..255.
+    """
+    out = radiance.astype(np.float32)
+    if vignetting is not None:
+        out = out * (vignetting if out.ndim == 2 else vignetting[..., None])
+    out = out * np.float32(gain)
+    var = None
+    if electrons > 0:
+        var = np.maximum(out, 0) / np.float32(electrons)
+    if read_noise > 0:
+        var = (var if var is not None else 0) + np.float32(read_noise ** 2)
+    if var is not None:
+        out = out + rng.standard_normal(out.shape, dtype=np.float32) * np.sqrt(var)
+    return np.clip(np.round(out), 0, 255).astype(np.uint8)
+
+
+# ----------------------------------------------------------------------------- dynamics
+def add_bumps(rng: np.random.Generator, poses: np.ndarray, per_km: float, amplitude: float,
+              freq_hz: float = 2.5, damping_s: float = 0.25, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Road bumps: at random places (``per_km`` per km) the car pitches in a damped oscillation.
+
+    Each bump seen at time t_b adds ``A sin(2 pi f (t - t_b)) exp(-(t - t_b) / damping)`` to the
+    pitch (about camera x) and a tenth of it as roll; A ~ ``amplitude`` (rad) times U(0.5, 1.5).
+    The returned poses are the ground truth (exact). Returns (poses, bump times in s).
+    """
+    if per_km <= 0:
+        return poses, np.zeros(0)
+    n = len(poses)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1))])
+    t = np.arange(n) * dt
+    places, pos = [], rng.exponential(1000.0 / per_km)
+    while pos < s[-1]:
+        places.append(pos)
+        pos += rng.exponential(1000.0 / per_km)
+    keep = np.concatenate([[True], np.diff(s) > 1e-9])
+    t_b = np.interp(places, s[keep], t[keep]) if places else np.zeros(0)
+    pitch, roll = np.zeros(n), np.zeros(n)
+    for tb in t_b:
+        A = amplitude * rng.uniform(0.5, 1.5) * rng.choice([-1.0, 1.0])
+        tau = t - tb
+        m = tau > 0
+        wave = np.zeros(n)
+        wave[m] = A * np.sin(2 * np.pi * freq_hz * tau[m]) * np.exp(-tau[m] / damping_s)
+        pitch += wave
+        roll += 0.1 * wave * rng.choice([-1.0, 1.0])
+    out = poses.copy()
+    out[:, :3, :3] = poses[:, :3, :3] @ so3_exp(np.stack([pitch, np.zeros(n), roll], axis=1))
+    return out, t_b
+
+
+# ----------------------------------------------------------------------------- texture
+def retexture(rng: np.random.Generator, scene, repetitive: float, bland: float):
+    """Give a fraction of the facades a repetitive (``facade_repeat``: one window bay repeated
+    exactly) or almost textureless (``facade_bland``) material, 25 m blocks at a time."""
+    from dpclite.datasets.sim_render import MATERIAL_IDS
+
+    if repetitive <= 0 and bland <= 0:
+        return scene
+    facade = np.isin(scene.material, [MATERIAL_IDS[k] for k in ("facade_brick", "facade_plaster", "facade_panel")])
+    mat = scene.material.copy()
+    idx = np.nonzero(facade)[0]
+    # whole buildings (and their neighbours) change together: group facade quads by 25 m cells
+    centre = (scene.O + 0.5 * scene.E1 + 0.5 * scene.E2)[idx][:, [0, 2]]
+    cells = np.floor(centre / 25.0).astype(np.int64)
+    _, group = np.unique(cells, axis=0, return_inverse=True)
+    group = group.ravel()
+    r = rng.random(group.max() + 1 if len(group) else 0)
+    mat[idx[r[group] < repetitive]] = MATERIAL_IDS["facade_repeat"]
+    mat[idx[(r[group] >= repetitive) & (r[group] < repetitive + bland)]] = MATERIAL_IDS["facade_bland"]
+    from dataclasses import replace
+
+    return replace(scene, material=mat)

@@ -1,0 +1,331 @@
+"""Tests of the synthetic world's physical effects (dpclite.sim_effects, dpclite.sim_traffic, the presets)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from dpclite import kitti
+from dpclite.datasets import sim_effects as fx
+from dpclite.sim import (EFFECT_GROUPS, SimParams, build_world, effect_params, iter_frames, load_manifest,
+                         render_setup, scale_params, synthetic_dataset, true_projections)
+from dpclite.sim_render import Camera, Scene, make_textures, render
+from dpclite.sim_world import add_markers
+
+from test_sim import MARKER_SIGMA_M, marker_centroid
+
+# the fields SimParams had before the effects: a clean dataset's manifest must list exactly these
+FIELDS_BEFORE = {"seed", "n_sequences", "n_frames", "resolution", "colour", "v_max", "stop_every_m", "density",
+                 "noise_sigma", "blur_sigma", "exposure_sigma", "calib_baseline_scale", "calib_focal_scale",
+                 "calib_principal_offset", "replay", "markers", "png_compression"}
+
+
+# ----------------------------------------------------------------------------- clean stays as it was
+def test_clean_parameters_are_the_old_ones():
+    """Clean datasets keep their manifests (and so their caches): no effect field is recorded."""
+    assert set(SimParams().to_json()) == FIELDS_BEFORE
+    assert set(scale_params("small", "clean").to_json()) == FIELDS_BEFORE
+    on = SimParams(traffic=1.0).to_json()
+    assert set(on) == FIELDS_BEFORE | {"traffic"}
+    assert set(SimParams(bumps_per_km=5.0).to_json()) == FIELDS_BEFORE | {"bumps_per_km", "bump_rad"}
+
+
+def test_presets_and_effect_groups():
+    kitti_p = scale_params("small", "kitti")
+    assert kitti_p.n_sequences >= 6 and not kitti_p.colour
+    assert set(fx.effects_on(kitti_p)) == set(fx.CLEAN) - {"bump_rad"}  # every effect is in the mix (bump_rad at its default)
+    assert {k for g in EFFECT_GROUPS.values() for k in g} == set(fx.CLEAN)
+    traffic_only = SimParams(**{k: v for k, v in effect_params("traffic", "small").items() if k != "preset"})
+    assert fx.effects_on(traffic_only) == ["traffic"]
+    with pytest.raises(ValueError, match="preset"):
+        scale_params("small", "foggy")
+    with pytest.raises(ValueError, match="vignetting"):
+        SimParams(vignetting=1.5)
+
+
+@pytest.mark.slow
+def test_clean_frames_are_the_plain_renderer_bit_for_bit():
+    """With every effect off, the frames are exactly render() of the static scene with the nominal cameras."""
+    p = SimParams(n_frames=4, colour=False, seed=21)
+    world = build_world(p, 0)
+    P, (W, H) = true_projections("half")
+    textures = make_textures(21)
+    for i, images in iter_frames(p, 0, world):
+        for k in (0, 1):
+            T = np.eye(4)
+            T[:3, 3] = np.linalg.solve(P[k][:, :3], P[k][:, 3])
+            ref = render(world.scene, textures, Camera(P[k][:, :3], W, H), T @ np.linalg.inv(world.drive.poses[i]))
+            np.testing.assert_array_equal(images[k], ref)
+
+
+@pytest.mark.slow
+def test_effects_do_not_disturb_each_other():
+    """Each effect draws from its own random stream: traffic leaves the scene and poses alone, bumps
+    change only the rotations, texture only the facades' materials."""
+    clean = build_world(SimParams(n_frames=300, seed=4), 0)
+    traffic = build_world(SimParams(n_frames=300, seed=4, traffic=1.0), 0)
+    np.testing.assert_array_equal(traffic.drive.poses, clean.drive.poses)
+    np.testing.assert_array_equal(traffic.scene.O, clean.scene.O)
+    assert len(traffic.vehicles) > 0
+    bumps = build_world(SimParams(n_frames=300, seed=4, bumps_per_km=30.0, bump_rad=0.01), 0)
+    np.testing.assert_array_equal(bumps.drive.poses[:, :3, 3], clean.drive.poses[:, :3, 3])
+    dR = np.einsum("nji,njk->nik", clean.drive.poses[:, :3, :3], bumps.drive.poses[:, :3, :3])
+    angle = np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1) / 2, -1, 1))
+    assert angle.max() > 0.004  # bumps pitch the camera by milliradians ...
+    assert angle.max() < 0.02
+    assert (angle < 1e-12).sum() > 0  # ... and only after a bump
+    tex = build_world(SimParams(n_frames=300, seed=4, repetitive_fraction=0.5, bland_fraction=0.3), 0)
+    np.testing.assert_array_equal(tex.scene.O, clean.scene.O)
+    changed = tex.scene.material != clean.scene.material
+    assert 0.3 < changed.mean() / np.isin(clean.scene.material, [1, 2, 3]).mean() < 1.0
+
+
+# ----------------------------------------------------------------------------- rig
+def test_rig_projections_move_only_the_right_cameras():
+    P, _ = true_projections("half")
+    p = SimParams(rig_rotation=(0.001, -0.0005, 0.0007), rig_baseline_scale=1.01, rig_focal_scale=0.995)
+    Q = fx.rig_projections(P, p)
+    for k in (0, 2):
+        K, T = fx.split_projection(Q[k])
+        np.testing.assert_allclose(K[0, 0], 0.995 * P[k][0, 0], rtol=1e-12)
+        np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-12)
+    K1, T1 = fx.split_projection(Q[1])
+    assert K1[0, 0] == pytest.approx(0.995 * P[1][0, 0], rel=1e-12)
+    np.testing.assert_allclose(K1[:2, 2], P[1][:2, 2], atol=1e-9)
+    np.testing.assert_allclose(cv2.Rodrigues(T1[:3, :3])[0].ravel(), [0.001, -0.0005, 0.0007], atol=1e-12)
+    centre = -T1[:3, :3].T @ T1[:3, 3]
+    b = np.linalg.solve(P[1][:, :3], P[1][:, 3])[0]
+    np.testing.assert_allclose(centre, [-1.01 * b, 0, 0], atol=1e-12)
+    # the calib.txt of such a dataset still states the nominal cameras
+    assert fx.effects_on(p) == ["rig_rotation", "rig_baseline_scale", "rig_focal_scale"]
+
+
+@pytest.mark.slow
+def test_rig_vertical_disparity_is_the_set_rectification_error():
+    """A right camera rotated by a about x: a marker ahead appears f tan(a) rows lower or higher in
+    the right image than in the left, where calib.txt (nominal) predicts the same row."""
+    a = 0.002
+    p = SimParams(resolution="full", rig_rotation=(a, 0.0, 0.0))
+    cameras, T_cc0, _, P_nom, (W, H) = render_setup(p)
+    textures = make_textures(3)
+    C = np.array([0.0, -1.65, 0.0])
+    measured = []
+    for depth, x in ((12.0, 0.3), (25.0, -1.0)):
+        centre = C + np.array([x, -0.2, depth])
+        scene = add_markers(Scene(), centre[None], np.array([[0.0, -1.0]]))
+        T_c0_G = np.eye(4)
+        T_c0_G[:3, 3] = -C
+        v = {}
+        for k in (0, 1):
+            img = render(scene, textures, cameras[k], T_cc0[k] @ T_c0_G)
+            X = T_cc0[k] @ T_c0_G @ np.append(centre, 1)
+            uv = (cameras[k].K @ X[:3])[:2] / X[2]
+            cu, cv_, peak = marker_centroid(img, *uv, MARKER_SIGMA_M * cameras[k].K[0, 0] / X[2])
+            assert peak > 200
+            v[k] = cv_
+        nominal = [(P_nom[k] @ np.append(centre - C, 1)) for k in (0, 1)]
+        assert nominal[0][1] / nominal[0][2] == pytest.approx(nominal[1][1] / nominal[1][2], abs=1e-9)
+        measured.append(v[1] - v[0])
+    f = P_nom[0][1, 1]
+    # rotation about x by a moves rows by about -f tan(a) (plus a tiny term from the row's offset)
+    np.testing.assert_allclose(measured, -f * np.tan(a), atol=0.05)
+
+
+# ----------------------------------------------------------------------------- motion blur
+def _edge_blur_width(exposure_s: float, omega: float) -> tuple[float, float]:
+    """10-90 % width and 50 % position of a vertical edge blurred by a yaw rate ``omega`` (rad/s)."""
+    K = np.array([[350.0, 0, 200], [0, 350.0, 50], [0, 0, 1]])
+    img = np.zeros((100, 400), np.float32)
+    img[:, 200:] = 200.0
+    inv_depth = np.zeros_like(img)  # at infinity: rotation alone moves it
+    out = fx.motion_blur(img, inv_depth, K, np.eye(4), np.array([0, 0, 0, 0, omega, 0.0]), exposure_s,
+                         max_samples=41)
+    row = out[50].astype(float)
+    x = np.arange(len(row))
+    lo, mid, hi = (np.interp(q, row, x) for q in (20.0, 100.0, 180.0))
+    return hi - lo, mid
+
+
+def test_motion_blur_smears_along_the_flow_and_keeps_the_centre():
+    f = 350.0
+    w_slow, c_slow = _edge_blur_width(0.03, 1.0)
+    w_fast, c_fast = _edge_blur_width(0.03, 3.0)
+    # a box of f * omega * T px (10.5 and 31.5 px): its 10-90 % ramp is 80 % of that
+    assert w_slow == pytest.approx(0.8 * f * 1.0 * 0.03, rel=0.1)
+    assert w_fast == pytest.approx(0.8 * f * 3.0 * 0.03, rel=0.1)
+    # symmetric about the frame time: the edge's half-level stays at its place (199.5)
+    assert c_slow == pytest.approx(199.5, abs=0.1) and c_fast == pytest.approx(199.5, abs=0.1)
+    img = np.arange(40000, dtype=np.float32).reshape(100, 400) % 251
+    same = fx.motion_blur(img, np.zeros_like(img), np.eye(3), np.eye(4), np.zeros(6), 0.0)
+    np.testing.assert_array_equal(same, img)
+
+
+@pytest.mark.slow
+def test_motion_blur_grows_with_speed_in_the_world():
+    """Rendered frames lose sharpness (mean gradient) the faster the car drives."""
+    world = build_world(SimParams(n_frames=200, seed=8), 0)
+    speed = np.linalg.norm(np.diff(world.drive.poses[:, :3, 3], axis=0), axis=1) * 10
+    slow, fast = int(np.argmin(np.where(speed > 1.0, speed, np.inf))), int(np.argmax(speed))
+    assert speed[fast] > 3 * speed[slow]
+    cams, T_cc0, *_ = render_setup(SimParams(colour=False))
+    textures = make_textures(8)
+
+    def sharp(i, exposure):
+        img = render_frame_gray(world, textures, cams, T_cc0, i, exposure)
+        return np.abs(np.diff(img, axis=1)).mean()
+
+    loss = [sharp(i, 0.015) / sharp(i, 0.0) for i in (slow, fast)]
+    assert loss[1] < loss[0] < 1.0
+    assert loss[1] < 0.95
+
+
+def render_frame_gray(world, textures, cams, T_cc0, i, exposure):
+    from dpclite.sim import render_frame
+
+    return render_frame(world, textures, {0: cams[0]}, T_cc0, i, exposure)[0].astype(float)
+
+
+# ----------------------------------------------------------------------------- sensor and exposure
+def test_shot_and_read_noise_and_vignetting(rng):
+    flat = np.full((200, 300), 1.0, np.float32)
+    for level in (40.0, 160.0):
+        img = fx.sensor_image(flat * level, rng, 1.0, None, 20.0, 2.0).astype(float)
+        assert img.var() == pytest.approx(level / 20.0 + 4.0 + 1 / 12, rel=0.06)  # + rounding
+        assert img.mean() == pytest.approx(level, abs=0.1)
+    v = fx.vignette((185, 613), 0.3)
+    assert v.max() == pytest.approx(1.0, abs=1e-3) and v.min() == pytest.approx(0.7, abs=1e-6)
+    img = fx.sensor_image(flat * 100, rng, 1.5, fx.vignette(flat.shape, 0.3), 0.0, 0.0)
+    assert img[100, 150] == 150 and img[0, 0] == 105
+
+
+def test_auto_exposure_follows_a_brightness_step_with_its_time_constant():
+    tau, dt = 0.5, 0.1
+    b = np.r_[np.full(50, 100.0), np.full(100, 200.0)]
+    g = fx.auto_exposure_gains(b, tau, target=110.0, dt=dt)
+    err = np.log(g) - np.log(110.0 / 200.0)
+    k = np.arange(51, 80)
+    fitted = -dt / np.polyfit(k - 51, np.log(err[k]), 1)[0]
+    assert fitted == pytest.approx(tau, rel=1e-6)
+    assert g[50] == pytest.approx(1.1)  # metered on the frame before: one frame late
+    ae = fx.AutoExposure(tau, target=110.0, dt=dt)
+    np.testing.assert_allclose([ae.gain(x) for x in b], g, rtol=1e-12)
+    np.testing.assert_allclose(fx.auto_exposure_gains(b, 0.0), 110.0 / b)
+
+
+# ----------------------------------------------------------------------------- traffic
+@pytest.mark.slow
+def test_moving_vehicles_project_where_their_motion_puts_them():
+    """A marker on the back of a leading vehicle: found where T_G_v(t) and the camera pose project it."""
+    p = SimParams(n_frames=600, seed=12, traffic=3.0)
+    world = build_world(p, 0)
+    lead = [v for v in world.vehicles if v.kind == "leading"]
+    assert lead
+    v = lead[0]
+    L = v.body.length
+    back = np.array([[0.0, -1.0, -L / 2 - 0.02]])
+    v.body = add_markers(v.body, back, np.array([[0.0, -1.0]]))
+    v.body.length = L
+    cams, T_cc0, _, P, (W, H) = render_setup(SimParams(colour=False))
+    textures = make_textures(p.seed)
+    errors, moved = [], []
+    frames = range(v.frames[0] + 5, v.frames[1], 7)
+    for i in frames:
+        T_G_v = v.pose(i * 0.1, world.ground_y)
+        X_G = T_G_v @ np.append(back[0], 1)
+        moved.append(X_G[:3])
+        T_c0_G = np.linalg.inv(world.drive.poses[i])
+        scene = world.scene_at(i)
+        img, iz = render(scene, textures, cams[0], T_cc0[0] @ T_c0_G, return_depth=True)
+        X = T_c0_G @ X_G
+        if not 5.0 < X[2] < 40.0:
+            continue
+        u, w = (P[0] @ X)[:2] / X[2]
+        s = MARKER_SIGMA_M * P[0][0, 0] / X[2]
+        if not (4 * s + 2 < u < W - 4 * s - 2 and 4 * s + 2 < w < H - 4 * s - 2):
+            continue
+        r = int(np.ceil(3.5 * s))
+        window = iz[int(round(w)) - r:int(round(w)) + r + 1, int(round(u)) - r:int(round(u)) + r + 1]
+        if np.abs(window * X[2] - 1).max() > 0.02:  # something else (another vehicle) hides part of it
+            continue
+        cu, cv_, peak = marker_centroid(img, u, w, s)
+        assert peak > 150, f"frame {i}: no marker at ({u:.1f}, {w:.1f})"
+        errors.append((cu - u, cv_ - w))
+    assert len(errors) >= 5
+    assert np.abs(errors).max() < 0.1
+    assert np.linalg.norm(moved[-1] - moved[0]) > 10.0  # it really drove
+
+
+# ----------------------------------------------------------------------------- geometry with the effects
+@pytest.mark.slow
+def test_markers_project_exactly_with_every_effect_but_the_rig(tmp_path):
+    """The projection check of test_sim, on a dataset with the kitti mix minus the rig imperfection."""
+    kw = {k: v for k, v in dataclasses.asdict(scale_params("small", "kitti")).items()
+          if k in fx.CLEAN and k not in EFFECT_GROUPS["rig"]}
+    root = synthetic_dataset("small", root=tmp_path / "fx", n_sequences=1, n_frames=70, markers=4, seed=7,
+                             colour=False, **kw)
+    seq = kitti.Sequence(root, "00")
+    X = np.array(load_manifest(root)["sequences"]["00"]["markers_cam0"])
+    W, H = seq.image_size
+    errors = []
+    for i in range(seq.n_frames):
+        T_i0 = np.linalg.inv(seq.gt_pose(i))
+        Xc = X @ T_i0[:3, :3].T + T_i0[:3, 3]
+        ahead = Xc[Xc[:, 2] > 0.5]
+        if not len(ahead):
+            continue
+        x = ahead[np.argmin(ahead[:, 2])]
+        if not 7.0 < x[2] < 30.0:
+            continue
+        for cam in (0, 1):
+            p = seq.P[cam] @ np.append(x, 1.0)
+            u, v = p[:2] / p[2]
+            s = MARKER_SIGMA_M * seq.P[cam][0, 0] / p[2]
+            if not (4 * s + 2 < u < W - 4 * s - 2 and 4 * s + 2 < v < H - 4 * s - 2):
+                continue
+            cu, cv_, peak = marker_centroid(seq.image(i, cam, gray=True).astype(float), u, v, s)
+            assert peak > 100
+            errors.append((cu - u, cv_ - v))
+    errors = np.array(errors)
+    assert len(errors) >= 20
+    assert np.median(np.abs(errors)) < 0.05
+    assert np.abs(errors).max() < 0.25  # noise and blur move a centroid a little, never a pixel
+
+
+@pytest.mark.slow
+def test_kitti_preset_holds_the_experiment_in_miniature():
+    """Six sequences, each at least 800 m (segment errors of 100-800 m exist), with stops and loops."""
+    p = scale_params("small", "kitti")
+    assert p.n_sequences >= 6
+    loops = 0
+    for i in range(p.n_sequences):
+        T = build_world(p, i).drive.poses
+        step = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1)
+        assert step.sum() >= 800.0, f"sequence {i}: {step.sum():.0f} m"
+        assert (step < 1e-9).sum() >= 10, f"sequence {i}: no stop"
+        xz = T[::10][:, [0, 2], 3]
+        d = np.linalg.norm(xz[:, None] - xz[None], axis=-1)
+        loops += bool((d[np.triu_indices(len(xz), k=60)] < 5.0).any())
+    assert loops >= 1
+
+
+@pytest.mark.slow
+def test_cli_preset_writes_the_nominal_calib_and_records_the_true_cameras(tmp_path, capsys):
+    from dpclite.__main__ import main
+
+    out = tmp_path / "k"
+    assert main(["simulate", "--preset", "kitti", "--out", str(out), "--sequences", "1", "--frames", "3",
+                 "--traffic", "0.5"]) == 0
+    assert str(out) in capsys.readouterr().out
+    m = load_manifest(out)
+    kitti_p = scale_params("small", "kitti")
+    assert m["params"]["traffic"] == 0.5 and m["params"]["exposure_ms"] == kitti_p.exposure_ms
+    seq = kitti.Sequence(out, "00")
+    P_nom, _ = true_projections("half")
+    np.testing.assert_allclose(seq.P[1], P_nom[1], atol=1e-9)  # calib.txt: the rectified model
+    K1, T1 = fx.split_projection(np.array(m["true_calib"]["P1"]))  # the images: the imperfect rig
+    np.testing.assert_allclose(cv2.Rodrigues(T1[:3, :3])[0].ravel(), kitti_p.rig_rotation, atol=1e-12)
+    assert seq.cameras == [0, 1]
+    assert main(["simulate", "--preset", "foggy", "--out", str(tmp_path / "x")]) == 2
