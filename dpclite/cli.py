@@ -41,6 +41,21 @@ def parse_frames(text: str | None, flag: str = "--frames") -> tuple[int | None, 
     return a, b
 
 
+def parse_pair(text: str, layout: str, example: str, minimum: int = 1, flag: str = "size") -> tuple[int, int]:
+    """``"AxB"`` (case and spaces ignored) -> ``(A, B)``, both integers >= ``minimum``.
+
+    ``layout`` names the two numbers for the error message (``"WIDTHxHEIGHT"``, ``"HxW"``).
+    """
+    parts = str(text).lower().replace(" ", "").split("x")
+    try:
+        a, b = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"{flag} must look like {layout}, e.g. {example}; got {text!r}") from None
+    if a < minimum or b < minimum:
+        raise ValueError(f"{flag} {text!r}: both numbers must be at least {minimum}")
+    return a, b
+
+
 def frames_argument(value: str):
     """``type=`` for argparse: a parsed frame range, or argparse's own one-line error."""
     try:

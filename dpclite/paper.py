@@ -179,7 +179,7 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
                 samples = d.samples((test_dp,), "nonoverlapping")
                 sv, sc = fusion_covariances(models["linear"], d, mode)
                 for fuse in FUSES:
-                    traj[f"truth/{fuse}"] = apply_corrections(d.vo, samples.start, test_dp, samples.xi_target, fuse,
+                    traj[f"truth/{fuse}"] = apply_corrections(d.vo, test_dp, samples.xi_target, fuse,
                                                               sv, sc / TRUTH_SIGMA_C_SCALE)
                 return traj
 

@@ -39,3 +39,13 @@ def kitti_fake():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="session")
+def tiny_world(tmp_path_factory):
+    """Three 40-frame synthetic sequences (gray pair only), built once for every test that
+    trains, corrects or runs the paper's pipeline end to end."""
+    from dpclite.sim import synthetic_dataset
+
+    root = tmp_path_factory.mktemp("world") / "w"
+    return synthetic_dataset("small", root=root, n_sequences=3, n_frames=40, colour=False)

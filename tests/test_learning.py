@@ -192,15 +192,6 @@ def test_too_few_samples_is_a_clear_error(rng):
         train_network(train, val, _config(dps=(5,), val_dp=5), progress=lambda m: None)
 
 
-@pytest.fixture(scope="module")
-def tiny_world(tmp_path_factory):
-    """Three 40-frame synthetic sequences (gray pair only), built once for the CLI tests."""
-    from dpclite.sim import synthetic_dataset
-
-    root = tmp_path_factory.mktemp("world") / "w"
-    return synthetic_dataset("small", root=root, n_sequences=3, n_frames=40, colour=False)
-
-
 @pytest.mark.slow
 def test_train_and_correct_from_the_command_line(tiny_world, tmp_path, capsys, monkeypatch):
     from dpclite.__main__ import main

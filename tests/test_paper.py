@@ -118,14 +118,6 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "results").exists()  # nothing written on bad input
 
 
-@pytest.fixture(scope="module")
-def tiny_world(tmp_path_factory):
-    from dpclite.sim import synthetic_dataset
-
-    root = tmp_path_factory.mktemp("paperworld") / "w"
-    return synthetic_dataset("small", root=root, n_sequences=3, n_frames=40, colour=False)
-
-
 @pytest.mark.slow
 def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_path, monkeypatch, capsys):
     from dpclite.__main__ import main

@@ -658,30 +658,36 @@ def effect_datasets(effects=None, scale: str | None = None, preset: str = "kitti
 
 
 # ----------------------------------------------------------------------------- CLI
-CLI_FLAGS = {"n_sequences": "--sequences", "n_frames": "--frames", "length_m": "--length", "noise_sigma": "--noise", "blur_sigma": "--blur",
-             "exposure_sigma": "--exposure", "calib_baseline_scale": "--calib-baseline-scale",
-             "calib_focal_scale": "--calib-focal-scale", "calib_principal_offset": "--calib-principal-offset",
-             "replay": "--replay", "seed": "--seed", "resolution": "--resolution",
-             "rig_rotation": "--rig-rotation", "rig_baseline_scale": "--rig-baseline-scale",
-             "rig_focal_scale": "--rig-focal-scale", "exposure_ms": "--exposure-ms",
-             "sensor_electrons": "--sensor-electrons", "read_noise": "--read-noise", "vignetting": "--vignetting",
-             "light_sigma": "--light", "ae_tau_s": "--ae-tau", "traffic": "--traffic", "bumps_per_km": "--bumps",
-             "bump_rad": "--bump-rad", "repetitive_fraction": "--repetitive", "bland_fraction": "--bland"}
-EFFECT_FLAGS = {  # field: (type, nargs, help)
-    "rig_rotation": (float, 3, "true right cameras rotated by these angles (rad, about x y z): vertical disparity"),
-    "rig_baseline_scale": (float, None, "true baselines = this x the calib.txt ones"),
-    "rig_focal_scale": (float, None, "true focal lengths = this x the calib.txt ones"),
-    "exposure_ms": (float, None, "motion blur: exposure time (ms)"),
-    "sensor_electrons": (float, None, "shot noise: electrons per gray level (0 = none)"),
-    "read_noise": (float, None, "read noise std (gray levels)"),
-    "vignetting": (float, None, "fraction of light lost in the image corners"),
-    "light_sigma": (float, None, "log-std of the drifting illumination"),
-    "ae_tau_s": (float, None, "auto-exposure time constant (s); 0 = none"),
-    "traffic": (float, None, "moving traffic density (1 = the kitti preset's)"),
-    "bumps_per_km": (float, None, "road bumps per km (pitch oscillations, in the poses)"),
-    "bump_rad": (float, None, "bump pitch amplitude (rad)"),
-    "repetitive_fraction": (float, None, "fraction of facades with an exactly repeating pattern"),
-    "bland_fraction": (float, None, "fraction of almost textureless facades"),
+EFFECT_FLAGS = {  # field: (flag, type, nargs, help)
+    "rig_rotation": ("--rig-rotation", float, 3, "true right cameras rotated by these angles (rad, about x y z): vertical disparity"),
+    "rig_baseline_scale": ("--rig-baseline-scale", float, None, "true baselines = this x the calib.txt ones"),
+    "rig_focal_scale": ("--rig-focal-scale", float, None, "true focal lengths = this x the calib.txt ones"),
+    "exposure_ms": ("--exposure-ms", float, None, "motion blur: exposure time (ms)"),
+    "sensor_electrons": ("--sensor-electrons", float, None, "shot noise: electrons per gray level (0 = none)"),
+    "read_noise": ("--read-noise", float, None, "read noise std (gray levels)"),
+    "vignetting": ("--vignetting", float, None, "fraction of light lost in the image corners"),
+    "light_sigma": ("--light", float, None, "log-std of the drifting illumination"),
+    "ae_tau_s": ("--ae-tau", float, None, "auto-exposure time constant (s); 0 = none"),
+    "traffic": ("--traffic", float, None, "moving traffic density (1 = the kitti preset's)"),
+    "bumps_per_km": ("--bumps", float, None, "road bumps per km (pitch oscillations, in the poses)"),
+    "bump_rad": ("--bump-rad", float, None, "bump pitch amplitude (rad)"),
+    "repetitive_fraction": ("--repetitive", float, None, "fraction of facades with an exactly repeating pattern"),
+    "bland_fraction": ("--bland", float, None, "fraction of almost textureless facades"),
+}
+CLI_FLAGS = {  # SimParams field -> command-line flag, to name the flag in error messages
+    "n_sequences": "--sequences",
+    "n_frames": "--frames",
+    "length_m": "--length",
+    "noise_sigma": "--noise",
+    "blur_sigma": "--blur",
+    "exposure_sigma": "--exposure",
+    "calib_baseline_scale": "--calib-baseline-scale",
+    "calib_focal_scale": "--calib-focal-scale",
+    "calib_principal_offset": "--calib-principal-offset",
+    "replay": "--replay",
+    "seed": "--seed",
+    "resolution": "--resolution",
+    **{name: spec[0] for name, spec in EFFECT_FLAGS.items()},
 }
 
 
@@ -711,8 +717,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar=("DU", "DV"), help="calib.txt principal point shift (px)")
     parser.add_argument("--replay", nargs="+", default=None, metavar="POSES.txt",
                         help="replay these KITTI pose files (one sequence each) instead of random drives")
-    for field_name, (typ, nargs, text) in EFFECT_FLAGS.items():
-        parser.add_argument(CLI_FLAGS[field_name], type=typ, nargs=nargs, default=None, dest=field_name, help=text)
+    for field_name, (flag, typ, nargs, text) in EFFECT_FLAGS.items():
+        parser.add_argument(flag, type=typ, nargs=nargs, default=None, dest=field_name, help=text)
     parser.add_argument("--force", action="store_true", help="regenerate even when the cache matches")
 
 

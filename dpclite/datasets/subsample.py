@@ -34,6 +34,7 @@ from typing import Mapping, TextIO
 import numpy as np
 
 from dpclite.cli import parse_frames as parse_frames_text
+from dpclite.cli import parse_pair
 from dpclite.geometry.trajectory import resolve_frames
 from dpclite.datasets.kitti import (COLOUR_CAMERAS, GRAY_CAMERAS, KittiFormatError, KittiFrameError, KittiMissingError, Sequence,
                            list_sequences, normalise_seq_id, write_poses, write_times)
@@ -52,14 +53,7 @@ Range = tuple[int, int | None]
 
 def parse_size(text: str) -> tuple[int, int]:
     """``"400x120"`` -> ``(400, 120)`` (width, height), both positive."""
-    parts = str(text).lower().replace(" ", "").split("x")
-    try:
-        w, h = (int(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"size must look like WIDTHxHEIGHT, e.g. 400x120; got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise ValueError(f"size must be positive, got {text!r}")
-    return w, h
+    return parse_pair(text, "WIDTHxHEIGHT", "400x120")
 
 
 def parse_range(text: str) -> Range:

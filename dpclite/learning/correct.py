@@ -94,7 +94,7 @@ def load_corrector(path) -> LoadedCorrector:
     return LoadedCorrector(load_checkpoint(Path(path)), str(path))
 
 
-def apply_corrections(vo_poses: np.ndarray, starts: np.ndarray, dp: int, xi: np.ndarray,
+def apply_corrections(vo_poses: np.ndarray, dp: int, xi: np.ndarray,
                       fuse: str = "none", sigma_v=None, sigma_c=None) -> np.ndarray:
     """The corrected full-rate trajectory ``[N, 4, 4]`` from the VO poses and each window's ``xi``."""
     from dpclite.fusion import posegraph
@@ -116,7 +116,7 @@ def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "pos
     samples = data.samples((dp,), "nonoverlapping")
     xi = corrector.predict(samples, {data.seq_id: data.frames} if corrector.sees_images else None)
     sv, sc = fusion_covariances(corrector, data, sigma_v) if fuse == "posegraph" else (None, None)
-    return apply_corrections(data.vo, samples.start, dp, xi, fuse, sv, sc), samples, xi
+    return apply_corrections(data.vo, dp, xi, fuse, sv, sc), samples, xi
 
 
 # --------------------------------------------------------------------------- CLI

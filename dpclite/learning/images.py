@@ -21,21 +21,15 @@ from pathlib import Path
 import numpy as np
 
 from dpclite.cache import fingerprint
+from dpclite.cli import parse_pair
 
 CAMERA_PAIRS = {"gray": (0, 1), "colour": (2, 3)}
 RESIZED_VERSION = 1
 
 
 def parse_hw(text: str) -> tuple[int, int]:
-    """``"48x160"`` (H x W, as the paper writes 120 x 400) -> ``(48, 160)``."""
-    parts = str(text).lower().replace(" ", "").split("x")
-    try:
-        h, w = (int(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"--size must look like HxW (height x width), e.g. 120x400; got {text!r}") from None
-    if h < 8 or w < 8:
-        raise ValueError(f"--size {text!r}: height and width must be at least 8 pixels")
-    return h, w
+    """``"48x160"`` (H x W, as the paper writes 120 x 400) -> ``(48, 160)``; at least 8 pixels each."""
+    return parse_pair(text, "HxW (height x width)", "120x400", minimum=8, flag="--size")
 
 
 def _from_subsample(root: Path, seq_id: str, cams: tuple[int, int], hw: tuple[int, int]) -> np.ndarray | None:

@@ -135,6 +135,7 @@ def vo_error_covariance(data: list) -> list:
 def fit_blind(kind: str, train_samples, config: TrainConfig, val_samples=None) -> dict:
     """Fit ``constant`` or ``linear``: a checkpoint payload."""
     from dpclite.learning.baselines import BLIND
+    from dpclite.learning.targets import target_covariance
 
     corrector = BLIND[kind]().fit(train_samples)
     resid = None if val_samples is None else residual_covariance(corrector.predict(val_samples.xi_vo),
@@ -142,13 +143,7 @@ def fit_blind(kind: str, train_samples, config: TrainConfig, val_samples=None) -
     return dict(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, kind=kind, target="pose",
                 state=corrector.state(), config=config_dict(config), n_train=len(train_samples),
                 residual_covariance=resid,
-                covariance=np.asarray(_target_covariance(train_samples)).tolist())
-
-
-def _target_covariance(samples):
-    from dpclite.learning.targets import target_covariance
-
-    return target_covariance(samples)
+                covariance=target_covariance(train_samples).tolist())
 
 
 def config_dict(config: TrainConfig) -> dict:
