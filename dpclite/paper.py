@@ -101,20 +101,17 @@ def _corrector(name: str, config, train_data: list, val_data: list, path: Path, 
     """The corrector ``name``: reused from ``path`` (same config and data), resumed, or trained."""
     from dpclite.learning.correct import LoadedCorrector
     from dpclite.learning.targets import CorrectionSamples
-    from dpclite.learning.train import (config_dict, data_fingerprint, fit_blind, load_checkpoint,
-                                        save_checkpoint, train_network, vo_error_covariance)
+    from dpclite.learning.train import (config_dict, data_fingerprint, fit_blind_from_data, load_checkpoint,
+                                        save_checkpoint, train_network)
 
-    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
     if config.model in ("constant", "linear"):
         def fit():
-            val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping")
-                                                for d in val_data])
-            payload = fit_blind(config.model, train, config, val)
-            payload["vo_error_covariance"] = vo_error_covariance(train_data)
+            payload = fit_blind_from_data(train_data, val_data, config)
             save_checkpoint(path, payload)
             return payload
         payload = log.run("train", f"{path}: {name} fitted (blind: refitted every run)", fit)
         return LoadedCorrector(payload, str(path)), "fitted"
+    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
     key = data_fingerprint(train, {d.seq_id: d.frames for d in train_data + val_data})
     wanted = config_dict(config)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from dpclite.geometry.lie import se3_exp, se3_log
+from dpclite.geometry.lie import se3_exp
 from dpclite.geometry.trajectory import poses_from_relative
 from dpclite.learning.baselines import ConstantCorrector, LinearCorrector
 from dpclite.learning.dataset import SequenceData

@@ -197,7 +197,7 @@ def table_markdown(table_key: str, table: dict) -> str:
              "separate the two schemes. The paper has no blind or ground-truth rows; its dense estimator was "
              "not run here.")
     out = [f"# {table['title']}", "", table["caption"], "", note, "",
-           f"## Corrections fused by pose-graph relaxation (eqs. 21-25)", "",
+           "## Corrections fused by pose-graph relaxation (eqs. 21-25)", "",
            *_markdown_rows(table_key, table, "posegraph", True), "",
            "## The same corrections unfused (replacement scheme: each window's end replaced, eq. 4)", "",
            *_markdown_rows(table_key, table, "none", False), ""]

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import math
 import os
 import sys
@@ -144,6 +143,18 @@ def fit_blind(kind: str, train_samples, config: TrainConfig, val_samples=None) -
                 state=corrector.state(), config=config_dict(config), n_train=len(train_samples),
                 residual_covariance=resid,
                 covariance=target_covariance(train_samples).tolist())
+
+
+def fit_blind_from_data(train_data: list, val_data: list, config: TrainConfig) -> dict:
+    """Fit ``config.model`` (``constant`` or ``linear``) on loaded sequences: the checkpoint payload,
+    with the validation residual covariance (Sigma_c) and the VO's training error spread (Sigma_v)."""
+    from dpclite.learning.targets import CorrectionSamples
+
+    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
+    val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping") for d in val_data])
+    payload = fit_blind(config.model, train, config, val)
+    payload["vo_error_covariance"] = vo_error_covariance(train_data)
+    return payload
 
 
 def config_dict(config: TrainConfig) -> dict:
@@ -353,7 +364,6 @@ def train_from_data(root, train_ids, val_ids, config: TrainConfig, out: Path | N
     from dpclite.datasets.kitti import normalise_seq_id
     from dpclite.learning.dataset import load_sequence
     from dpclite.learning.dpcnet import PRESETS
-    from dpclite.learning.targets import CorrectionSamples
 
     train_ids = [normalise_seq_id(s) for s in train_ids]
     val_ids = [normalise_seq_id(s) for s in val_ids]
@@ -367,10 +377,5 @@ def train_from_data(root, train_ids, val_ids, config: TrainConfig, out: Path | N
     train_data = [load(s) for s in train_ids]
     val_data = [load(s) for s in val_ids]
     if config.model in ("constant", "linear"):
-        samples = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
-        val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping")
-                                            for d in val_data])
-        payload = fit_blind(config.model, samples, config, val)
-        payload["vo_error_covariance"] = vo_error_covariance(train_data)
-        return payload
+        return fit_blind_from_data(train_data, val_data, config)
     return train_network(train_data, val_data, config, out=out, resume=resume, progress=progress)
