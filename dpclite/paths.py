@@ -64,3 +64,19 @@ def scale() -> str:
 def is_full_scale() -> bool:
     """True when the paper-scale budget is selected."""
     return scale() == "full"
+
+
+def workers(tasks: int | None = None) -> int:
+    """Processes for work split by sequence (rendering, VO): ``$DPCLITE_WORKERS``, else the
+    number of CPU cores (at most 8), and never more than ``tasks``."""
+    env = os.environ.get("DPCLITE_WORKERS", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"DPCLITE_WORKERS must be a positive integer, got {env!r}") from None
+        if n < 1:
+            raise ValueError(f"DPCLITE_WORKERS must be a positive integer, got {env!r}")
+    else:
+        n = min(os.cpu_count() or 1, 8)
+    return max(1, min(n, tasks)) if tasks is not None else n

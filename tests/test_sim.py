@@ -295,3 +295,33 @@ def test_cli_simulate_then_distort(tmp_path, capsys):
     dist = tmp_path / "cli-distorted"
     assert main(["distort", "--data", str(out), "--out", str(dist), "--kappa", "-0.3", "0.2", "0.01"]) == 0
     assert kitti.Sequence(dist, "00").n_frames == 3
+
+
+@pytest.mark.slow
+def test_sequences_rendered_in_parallel_are_byte_identical(tmp_path, monkeypatch):
+    """One process per sequence (DPCLITE_WORKERS=2) writes exactly the files one process writes."""
+    kw = dict(n_sequences=2, n_frames=4, colour=False, seed=11, traffic=0.6, exposure_ms=8.0)
+    monkeypatch.setenv("DPCLITE_WORKERS", "1")
+    one = synthetic_dataset("small", root=tmp_path / "one", **kw)
+    monkeypatch.setenv("DPCLITE_WORKERS", "2")
+    two = synthetic_dataset("small", root=tmp_path / "two", **kw)
+    files = sorted(p.relative_to(one) for p in one.rglob("*") if p.is_file() and p.name != "manifest.json")
+    assert len([f for f in files if f.suffix == ".png"]) == 2 * 4 * 2
+    assert files == sorted(p.relative_to(two) for p in two.rglob("*") if p.is_file() and p.name != "manifest.json")
+    for f in files:
+        assert (one / f).read_bytes() == (two / f).read_bytes(), f
+    def summaries(root):  # each sequence's summary, less its render time
+        return {k: {kk: vv for kk, vv in v.items() if kk != "seconds"} for k, v in load_manifest(root)["sequences"].items()}
+    assert summaries(one) == summaries(two)
+
+def test_workers_reads_the_environment(monkeypatch):
+    from dpclite.paths import workers
+
+    monkeypatch.setenv("DPCLITE_WORKERS", "3")
+    assert workers() == 3 and workers(2) == 2 and workers(0) == 1
+    monkeypatch.delenv("DPCLITE_WORKERS")
+    assert 1 <= workers() <= 8
+    for bad in ("0", "-1", "two"):
+        monkeypatch.setenv("DPCLITE_WORKERS", bad)
+        with pytest.raises(ValueError, match="DPCLITE_WORKERS"):
+            workers()

@@ -348,3 +348,22 @@ def test_cli_reports_bad_frames_without_traceback(synthetic_root, tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "2:40" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.txt").exists()
+
+
+@pytest.mark.slow
+def test_run_vo_many_matches_run_vo(tmp_path, monkeypatch):
+    """Sequences computed side by side in their own processes give the poses of one run_vo each."""
+    from dpclite.sim import synthetic_dataset
+    from dpclite.vo import run_vo_many
+
+    root = synthetic_dataset("small", root=tmp_path / "w", n_sequences=2, n_frames=8, colour=False, seed=4)
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("DPCLITE_WORKERS", "2")
+    seqs = [Sequence(root, s) for s in ("00", "01")]
+    many = run_vo_many(seqs)
+    assert all(r.from_cache for r in many)  # computed in the child processes, read back from the cache
+    assert len(list((tmp_path / "data" / "cache" / "vo").glob("*.npz"))) == 2
+    for seq, r in zip(seqs, many):
+        direct = run_vo(seq, cache=False)
+        assert np.array_equal(direct.poses, r.poses)
+        assert [s["status"] for s in direct.stats] == [s["status"] for s in r.stats]

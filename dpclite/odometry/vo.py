@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -479,6 +481,42 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
         np.savez(tmp, poses=res.poses, stats=json.dumps(js))
         tmp.replace(path)
     return res
+
+
+def run_vo_many(seqs, frames: tuple[int, int | None] | None = None, camera: str = "gray",
+                progress: bool = False) -> list[VOResult]:
+    """:func:`run_vo` (default parameters, cached) over several sequences, those not yet in the
+    cache computed side by side, one process per core (:func:`dpclite.paths.workers`); the
+    results are read back from the cache in order, the same as one :func:`run_vo` call each."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from dpclite import paths
+    from dpclite.odometry.stereo_camera import camera_indices
+
+    seqs = list(seqs)
+    missing = []
+    for seq in seqs:
+        n = seq.frames_available(camera_indices(camera)[0])
+        ab = resolve_frames(frames, n, f"the {camera} images of {seq.path}")
+        if not _cache_path(seq, ab, camera, VOParams()).exists():
+            missing.append((seq, ab))
+    n_workers = paths.workers(len(missing))
+    if len(missing) > 1 and n_workers > 1:
+        def one(item):
+            seq, (a, b) = item
+            code = ("import sys; from dpclite.datasets.kitti import Sequence; from dpclite.vo import run_vo; "
+                    "run_vo(Sequence(sys.argv[1], sys.argv[2]), (int(sys.argv[3]), int(sys.argv[4])), sys.argv[5], "
+                    "cache=True, progress=sys.argv[6] == '1')")
+            env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENCV_FOR_THREADS_NUM": "1"}
+            rc = subprocess.run([sys.executable, "-c", code, str(seq.root), seq.seq_id, str(a), str(b), camera,
+                                 "1" if progress else "0"], env=env).returncode
+            if rc != 0:
+                raise RuntimeError(f"{seq.path}: the VO of frames {a}:{b} failed in its process (exit code {rc}; "
+                                   "its error is printed above)")
+
+        with ThreadPoolExecutor(n_workers) as pool:
+            list(pool.map(one, missing))
+    return [run_vo(seq, frames, camera, cache=True, progress=progress) for seq in seqs]
 
 
 # --------------------------------------------------------------------------- CLI
