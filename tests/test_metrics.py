@@ -360,3 +360,23 @@ def test_bad_step_is_refused(step):
         args = (gt,) if fn is metrics.segment_frames else (est, gt)
         with pytest.raises(ValueError, match="segment step must be a positive integer"):
             fn(*args, step=step)
+
+
+def test_pooled_pair_error_is_not_fooled_by_creeping_at_a_stop():
+    """Three steps of 1 m, 2 cm and 1 m, each 1 cm wrong: the mean of per-pair percentages is
+    dominated by the creeping step (50 %), the pooled one is 3 cm over 2.02 m."""
+    steps = [1.0, 0.02, 1.0]
+    gt = [np.eye(4)]
+    est = [np.eye(4)]
+    for s in steps:
+        g = gt[-1].copy()
+        g[2, 3] += s
+        e = est[-1].copy()
+        e[2, 3] += s + 0.01
+        gt.append(g)
+        est.append(e)
+    rpe = metrics.relative_pose_errors(np.array(est), np.array(gt), gaps=(1,))[1]
+    assert rpe["trans_pct"] == pytest.approx((1 + 50 + 1) / 3)
+    assert rpe["trans_pct_pooled"] == pytest.approx(100 * 0.03 / 2.02)
+    res = metrics.evaluate_trajectory(np.array(est), np.array(gt))
+    assert res["rpe"]["1"]["trans_pct_pooled"] == pytest.approx(rpe["trans_pct_pooled"])

@@ -117,9 +117,10 @@ def format_table(res: dict) -> str:
     else:
         lines.append(f"  {res['seg_message']}")
     lines += ["", "relative pose errors (per frame pair)",
-              "  gap (frames)   pairs   translation (% of GT distance)   rotation (deg)"]
+              "  gap (frames)   pairs   translation (% of GT distance: mean, pooled)   rotation (deg)"]
     for g, v in res["rpe"].items():
-        lines.append(f"  {g:>12}   {v['n_pairs']:>5}   {_fmt(v['trans_pct']):>30}   {_fmt(v['rot_deg']):>14}")
+        both = f"{_fmt(v['trans_pct'])}, {_fmt(v['trans_pct_pooled'])}"
+        lines.append(f"  {g:>12}   {v['n_pairs']:>5}   {both:>46}   {_fmt(v['rot_deg']):>14}")
     return "\n".join(lines)
 
 

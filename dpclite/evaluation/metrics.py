@@ -250,8 +250,11 @@ def relative_pose_errors(est, gt, gaps: Sequence[int] = DEFAULT_GAPS) -> dict:
     gives a translational error divided by the ground-truth path length between the two
     frames (``trans_pct``, percent; pairs where the ground truth did not move are left
     out of that mean) and a rotation angle (``rot_deg``). Returns, per gap g,
-    ``{"n_pairs", "trans_pct", "rot_deg", "trans_m", "trans_pct_per_pair",
+    ``{"n_pairs", "trans_pct", "trans_pct_pooled", "rot_deg", "trans_m", "trans_pct_per_pair",
     "rot_deg_per_pair"}`` with the means first (NaN when the trajectory is shorter than g+1).
+    ``trans_pct_pooled`` is the summed translational error over the summed ground-truth
+    distance of the same pairs (%): unlike the mean of per-pair percentages it stays finite in
+    meaning when the car creeps at a stop (1 cm wrong on a 2 cm step is 50 %).
     """
     est, gt = _check_pair(est, gt)
     dist = trajectory_distances(gt)
@@ -275,6 +278,7 @@ def relative_pose_errors(est, gt, gaps: Sequence[int] = DEFAULT_GAPS) -> dict:
         out[g] = {
             "n_pairs": int(i.size),
             "trans_pct": float(pct[valid].mean()) if valid.any() else math.nan,
+            "trans_pct_pooled": float(100.0 * t_err[valid].sum() / moved[valid].sum()) if valid.any() else math.nan,
             "rot_deg": float(rot.mean()) if i.size else math.nan,
             "trans_m": float(t_err.mean()) if i.size else math.nan,
             "trans_pct_per_pair": pct,
@@ -344,6 +348,6 @@ def evaluate_trajectory(est, gt, *, frames: tuple[int, int | None] | None = None
         result[key] = seg[key]
     result["seg_per_length"] = {f"{L:g}": dict(v) for L, v in seg["per_length"].items()}
     result["seg_message"] = seg["message"]
-    result["rpe"] = {str(g): {k: v[k] for k in ("n_pairs", "trans_pct", "rot_deg", "trans_m")}
+    result["rpe"] = {str(g): {k: v[k] for k in ("n_pairs", "trans_pct", "trans_pct_pooled", "rot_deg", "trans_m")}
                      for g, v in rpe.items()}
     return result
