@@ -12,10 +12,12 @@ One subpackage per part of the pipeline, each module one concept that names the 
   ``stereo_features``, ``vo``, chapter 5).
 - ``dpclite.learning`` also holds the learning half: correction targets (``targets``, eq. 1),
   the blind correctors (``baselines``), DPC-Net (``dpcnet``, figure 2), its inputs
-  (``images``, ``dataset``), training (``train``) and correction (``correct``).
-- ``dpclite.fusion``: pose-graph relaxation of corrections with the VO (``posegraph``, eqs. 21-25).
+  (``images``, ``dataset``), training (``train``) and correction (``correct``), chapter 7.
+- ``dpclite.fusion``: pose-graph relaxation of corrections with the VO (``posegraph``, eqs. 21-25,
+  chapter 8).
 - ``dpclite.evaluation``: trajectory metrics and the ``evaluate`` command (``metrics``,
-  ``evaluate``, chapter 3).
+  ``evaluate``, chapter 3); where the S-VO's error comes from and what blind corrections remove
+  (``ablation``, chapter 6); tables and figures of the paper's experiment (``tables``, ``plots``).
 - top level: the command line (``__main__``, ``cli``), content fingerprints for caches
   (``cache``), data folders and the scale knob (``paths``), the course runner
   (``course``) and the plot style (``plotting``).
@@ -50,6 +52,7 @@ ALIASES = {
     "vo": "dpclite.odometry.vo",
     "metrics": "dpclite.evaluation.metrics",
     "evaluate": "dpclite.evaluation.evaluate",
+    "ablation": "dpclite.evaluation.ablation",
 }
 
 

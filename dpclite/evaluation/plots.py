@@ -4,7 +4,10 @@
   (eq. 31) over frames and the mean segment errors (eq. 32) per segment length, the S-VO
   against the corrected estimates;
 - :func:`topdown_figure`: figure 6: the x-z projection (top-down: x right, z forward in the
-  first camera frame) of the ground truth, the S-VO and the corrected estimates.
+  first camera frame) of the ground truth, the S-VO and the corrected estimates;
+- :func:`ablation_figure` and :func:`worst_frames_figure` (chapter 6): the S-VO's errors per
+  effect of the synthetic world, against the range of real KITTI, and the frames where it
+  errs most.
 
 Inputs: ``gt = {seq_id: [N, 4, 4]}`` and ``estimates = {seq_id: {label: [N, 4, 4]}}`` (poses
 ``T_0i``); each function returns a matplotlib figure (``plt.show()`` it in a notebook,
@@ -78,6 +81,56 @@ def topdown_figure(gt: dict, estimates: dict, title: str = "Top-down projections
         ax.set(title=seq, xlabel="x (m)", ylabel="z (m)")
         ax.set_aspect("equal", adjustable="datalim")  # a straight drive widens the x range, not thins the box
         ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+#: Mean segment errors of stereo VO on real KITTI (translation %, rotation millideg/m): the
+#: paper's S-VO on 00 / 02 / 05 (Table I) and libviso2 on 00-10 span about this range.
+KITTI_RANGE = {"seg_trans_pct": (1.5, 3.5), "seg_rot_millideg_per_m": (6.0, 15.0)}
+
+
+def ablation_figure(table: dict, title: str = "The S-VO's error, one effect at a time"):
+    """Bars per effect of ``table`` (:func:`dpclite.evaluation.ablation.ablation`'s result): mean
+    segment errors (translation, rotation; the real-KITTI range shaded) and per-pair errors."""
+    import matplotlib.pyplot as plt
+
+    panels = [("seg_trans_pct", "segment translation (%)"), ("seg_rot_millideg_per_m", "segment rotation (millideg/m)"),
+              ("pair_trans_pct", "per-pair translation (%)"), ("pair_rot_deg", "per-pair rotation (deg)")]
+    names = list(table)
+    fig, axes = plt.subplots(1, len(panels), figsize=(15, 3.6))
+    for ax, (key, label) in zip(axes, panels):
+        vals = [table[e]["mean"][key] for e in names]
+        ax.bar(range(len(names)), vals, color=["0.6" if e == "clean" else "C1" if e == "kitti" else "C0" for e in names])
+        if key in KITTI_RANGE:
+            lo, hi = KITTI_RANGE[key]
+            ax.axhspan(lo, hi, color="C2", alpha=0.15, label="real KITTI (Table I, libviso2)")
+            ax.legend(fontsize=8, loc="upper left")
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right")
+        ax.set(title=label)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def worst_frames_figure(rows: list[dict], title: str = "Where the S-VO errs most"):
+    """One row per entry of ``rows`` (``{"label", "root", "seq", "frame", "trans_m", "rot_deg"}``):
+    the left images at ``frame - 1`` and ``frame`` of that sequence, the motion between them the
+    one the S-VO got most wrong."""
+    import matplotlib.pyplot as plt
+
+    from dpclite.datasets.kitti import Sequence
+
+    fig, axes = plt.subplots(len(rows), 2, figsize=(12, 2.0 * len(rows)), squeeze=False)
+    for (a, b), r in zip(axes, rows):
+        seq = Sequence(r["root"], r["seq"])
+        for ax, i in ((a, r["frame"] - 1), (b, r["frame"])):
+            ax.imshow(seq.image(i, 0), cmap="gray", vmin=0, vmax=255)
+            ax.axis("off")
+            ax.set_title(f"{r['label']}: sequence {r['seq']}, frame {i}", fontsize=9)
+        b.text(1.01, 0.5, f"error {r['trans_m'] * 100:.0f} cm,\n{r['rot_deg']:.3f} deg", transform=b.transAxes,
+               va="center", fontsize=9)
     fig.suptitle(title)
     fig.tight_layout()
     return fig
