@@ -42,7 +42,7 @@ from dpclite import experiment, paths
 CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
               "rotation": ("dpcnet", "so3"), "yaw": ("dpcnet", "yaw")}
 FUSES = ("posegraph", "none")
-TRUTH_SIGMA_C_SCALE = 1e4  # Sigma_c of the ground-truth corrections: the linear model's / 1e4 (chapter 7: /100 still lets the chained VO edges pull the fused end away)
+TRUTH_SIGMA_C_SCALE = 1e4  # Sigma_c of the ground-truth corrections: the linear model's / 1e4 (chapter 8: /100 still lets the chained VO edges pull the fused end away)
 TABLES = {"plain": "table1", "distorted": "table2"}
 METRIC_KEYS = ("m_ate_trans_m", "m_ate_rot_deg", "seg_trans_pct", "seg_rot_millideg_per_m", "c_ate_trans_m",
                "c_ate_rot_deg", "n_segments", "seg_step")

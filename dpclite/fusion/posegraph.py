@@ -58,7 +58,7 @@ corrected one.
 Eq. 23 treats the ``dp`` VO edges of a window as independent: their chained covariance is about
 ``dp Sigma_v``. :func:`error_autocorrelation` and :func:`chained_variance_factor` measure how far
 a VO's frame-to-frame errors are from that (correlated errors make the variance of a window's
-error grow faster than ``dp``; chapter 7).
+error grow faster than ``dp``; chapter 8).
 """
 
 from __future__ import annotations

@@ -179,7 +179,7 @@ def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "trainin
     ``BRIDGED_VARIANCE`` on the diagonal. ``"training"``: the spread of the VO's frame-to-frame
     errors on the training sequences (stored with the model). ``sigma_v_scale``: a factor on
     Sigma_v (default 1; an inflation chosen on the validation sequence, never on a test one,
-    for VO errors that are correlated across a window, chapter 7). Sigma_c: the second moment
+    for VO errors that are correlated across a window, chapter 8). Sigma_c: the second moment
     of the corrector's residuals on the validation sequence (stored with the model; the
     training targets' covariance when the validation set was too small).
     """
