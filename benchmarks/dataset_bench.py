@@ -2,7 +2,8 @@
 radially distorted copy (``python -m dpclite distort``) and the S-VO over every sequence.
 
 Each stage is timed once (wall clock, seconds) into a fresh folder, so nothing is read from
-a cache; the VO runs without its cache too. Prints the machine first: on a shared machine
+a cache; the VO writes its cache into that folder too. Rendering and the VO use one process
+per core (``DPCLITE_WORKERS`` sets the number). Prints the machine first: on a shared machine
 other jobs slow every number down. The goal is about 5 minutes for all three on the 2-core
 course machine.
 
@@ -12,6 +13,7 @@ course machine.
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -26,7 +28,8 @@ from dpclite import kitti
 from dpclite.datasets.distortion import distort_dataset
 from dpclite.evaluation import metrics
 from dpclite.sim import load_manifest, synthetic_dataset
-from dpclite.vo import run_vo
+from dpclite.paths import workers
+from dpclite.vo import run_vo_many
 
 
 def main() -> None:
@@ -38,11 +41,12 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="folder for the datasets (default: a temporary one)")
     parser.add_argument("--keep", action="store_true", help="keep the datasets")
     args = parser.parse_args()
-    print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__}")
+    print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__} | {workers()} worker processes")
     over = {k: v for k, v in (("n_sequences", args.sequences), ("n_frames", args.frames), ("seed", args.seed))
             if v is not None}
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dpclite-dataset-bench-"))
     base.mkdir(parents=True, exist_ok=True)
+    os.environ["DPCLITE_DATA"] = str(base / "data")  # fresh caches: nothing is read from an earlier run
     try:
         t0 = time.perf_counter()
         root = synthetic_dataset("small", preset=args.preset, root=base / "sim", force=True, **over)
@@ -56,16 +60,14 @@ def main() -> None:
         t_dist = time.perf_counter() - t0
         print(f"distort: {t_dist:7.1f} s", flush=True)
         t0 = time.perf_counter()
-        for sid in kitti.list_sequences(root):
-            seq = kitti.Sequence(root, sid)
-            t1 = time.perf_counter()
-            res = run_vo(seq, camera="gray")
+        seqs = [kitti.Sequence(root, sid) for sid in kitti.list_sequences(root)]
+        for seq, res in zip(seqs, run_vo_many(seqs, camera="gray")):
             ev = metrics.evaluate_trajectory(res.poses, seq.poses)
-            print(f"  vo {sid}: {time.perf_counter() - t1:6.1f} s, {metrics.trajectory_distances(seq.poses)[-1]:6.0f} m, "
+            print(f"  vo {seq.seq_id}: {metrics.trajectory_distances(seq.poses)[-1]:6.0f} m, "
                   f"segment errors {ev['seg_trans_pct']:.2f} % and {ev['seg_rot_millideg_per_m']:.1f} millideg/m",
                   flush=True)
         t_vo = time.perf_counter() - t0
-        print(f"vo     : {t_vo:7.1f} s")
+        print(f"vo     : {t_vo:7.1f} s ({workers(len(seqs))} processes)")
         total = t_build + t_dist + t_vo
         print(f"total  : {total:7.1f} s ({total / 60:.1f} min; goal about 5 min)")
         print(machine_description())
