@@ -187,3 +187,28 @@ def test_distort_dataset_keeps_layout_and_calibration(tmp_path, rng):
     (tmp_path / "foreign" / "notes.txt").write_text("mine")
     with pytest.raises(FileExistsError, match="foreign"):
         distort_dataset(src, tmp_path / "foreign")
+
+
+def test_sequences_distorted_side_by_side_are_the_same_bytes(tmp_path, rng, monkeypatch):
+    src = tmp_path / "src"
+    P0 = np.column_stack([K_TINY, np.zeros(3)])
+    P1 = np.column_stack([K_TINY, [-0.537 * K_TINY[0, 0], 0, 0]])
+    for seq in ("00", "01", "02"):
+        folder = src / "sequences" / seq
+        kitti.write_calib(folder / "calib.txt", {"P0": P0, "P1": P1})
+        kitti.write_times(folder / "times.txt", np.arange(2) / 10)
+        for cam in (0, 1):
+            (folder / f"image_{cam}").mkdir(parents=True)
+            for i in range(2):
+                cv2.imwrite(str(folder / f"image_{cam}" / f"{i:06d}.png"),
+                            rng.integers(0, 256, (SIZE_TINY[1], SIZE_TINY[0]), dtype=np.uint8))
+    monkeypatch.setenv("DPCLITE_WORKERS", "1")
+    one = distort_dataset(src, tmp_path / "one")
+    monkeypatch.setenv("DPCLITE_WORKERS", "2")
+    two = distort_dataset(src, tmp_path / "two")
+    files = sorted(p.relative_to(one) for p in one.rglob("*.png"))
+    assert len(files) == 3 * 2 * 2
+    assert files == sorted(p.relative_to(two) for p in two.rglob("*.png"))
+    assert all((one / f).read_bytes() == (two / f).read_bytes() for f in files)
+    m1, m2 = (json.loads((r / "manifest.json").read_text()) for r in (one, two))
+    assert m1["summary"] == m2["summary"] and list(m2["summary"]) == ["00", "01", "02"]
