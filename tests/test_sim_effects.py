@@ -329,3 +329,82 @@ def test_cli_preset_writes_the_nominal_calib_and_records_the_true_cameras(tmp_pa
     np.testing.assert_allclose(cv2.Rodrigues(T1[:3, :3])[0].ravel(), kitti_p.rig_rotation, atol=1e-12)
     assert seq.cameras == [0, 1]
     assert main(["simulate", "--preset", "foggy", "--out", str(tmp_path / "x")]) == 2
+
+
+# ----------------------------------------------------------------------------- sun, the car's shadow
+def _flat_view():
+    """Camera 0 at KITTI's height over the flat ground, looking along +z of G; the ground rendered."""
+    P, (W, H) = true_projections("half")
+    cam = Camera(P[0][:, :3], W, H)
+    T_G_c0 = np.eye(4)
+    T_G_c0[1, 3] = -1.65  # y down: the camera 1.65 m above the ground y = 0
+    img, iz = render(Scene(), make_textures(3), cam, np.linalg.inv(T_G_c0), return_depth=True)
+    return cam, T_G_c0, img, iz
+
+
+def test_ego_shadow_falls_where_the_sun_puts_it():
+    """A low sun straight behind the car: the roof's front edge throws the shadow's far edge to
+    z = 1.4 + 1.45 / tan(e) ahead of the camera, between the car's sides."""
+    cam, T_G_c0, img, iz = _flat_view()
+    e = np.radians(10.0)
+    sun = np.array([0.0, np.sin(e), np.cos(e)])  # travelling forward and down
+    poly = fx.ego_shadow_polygon(T_G_c0, sun)
+    assert np.allclose(poly[:, 1], 0) and poly[:, 2].max() == pytest.approx(1.4 + 1.45 / np.tan(e), abs=1e-4)
+    out = fx.cast_ego_shadow(img, iz, cam.K, np.linalg.inv(T_G_c0), poly, darkness=0.5)
+    ratio = out / np.maximum(img.astype(np.float32), 1)
+    fx_, cx, fy, cy = cam.K[0, 0], cam.K[0, 2], cam.K[1, 1], cam.K[1, 2]
+    z_far = 1.4 + 1.45 / np.tan(e)
+    v_edge = cy + fy * 1.65 / z_far
+    u_mid = int(round(cx + fx_ * 0.27 / 7.0))
+    column = ratio[:, u_mid]
+    first_dark = int(np.argmax(column < 0.75))
+    assert abs(first_dark - v_edge) < 1.5, (first_dark, v_edge)
+    assert np.allclose(ratio[int(v_edge) + 4:, u_mid], 0.5, atol=0.02)  # inside: half the light
+    assert np.allclose(ratio[: int(v_edge) - 4], 1.0, atol=0.01)  # beyond the shadow (and its penumbra): untouched
+    v = int(v_edge) + 10
+    z = 1.65 * fy / (v - cy)
+    u_out = int(cx + fx_ * (-0.63 - 0.5) / z)  # half a metre left of the car's left side
+    assert ratio[v, u_out] == pytest.approx(1.0)
+
+
+def test_ego_shadow_darkens_the_ground_only_and_moves_with_the_car():
+    cam, T_G_c0, img, iz = _flat_view()
+    e = np.radians(10.0)
+    sun = np.array([0.0, np.sin(e), np.cos(e)])
+    poly = fx.ego_shadow_polygon(T_G_c0, sun)
+    closer = iz.copy()
+    closer[165:175, 290:320] *= 1.5  # an object standing in the shadow region, nearer than the ground
+    out = fx.cast_ego_shadow(img, closer, cam.K, np.linalg.inv(T_G_c0), poly, darkness=0.5)
+    np.testing.assert_allclose(out[165:175, 290:320], img[165:175, 290:320])
+    assert (out[176:, 290:320] < img[176:, 290:320]).all()
+    # the same heading anywhere in G: the shadow sits in the same place in the camera
+    moved = T_G_c0.copy()
+    moved[[0, 2], 3] += [37.0, -12.0]
+    poly2 = fx.ego_shadow_polygon(moved, sun)
+    in_cam = lambda T, p: (np.linalg.inv(T)[:3, :3] @ p.T).T + np.linalg.inv(T)[:3, 3]
+    a, b = in_cam(T_G_c0, poly), in_cam(moved, poly2)
+    assert np.allclose(np.sort(a, axis=0), np.sort(b, axis=0), atol=1e-6)
+    # a turn of the car swings it round (the sun stays put in G)
+    turned = T_G_c0.copy()
+    turned[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.5, 0.0]))[0]
+    swung = in_cam(turned, fx.ego_shadow_polygon(turned, sun))
+    assert np.linalg.norm(swung.mean(axis=0) - a.mean(axis=0)) > 1.0
+    with pytest.raises(ValueError, match="elevation"):
+        fx.sun_direction(np.random.default_rng(0), 95.0)
+
+
+@pytest.mark.slow
+def test_frames_with_the_shadow_are_the_plain_ones_darkened():
+    """The sun changes no geometry: with only the shadow on, every pixel is at most as bright as
+    without, the images stay uint8, and where the shadow falls the ground is darker."""
+    kw = dict(n_frames=6, colour=False, seed=21)
+    plain = dict(iter_frames(SimParams(**kw), 0))
+    p = SimParams(**kw, ego_shadow=0.5, sun_elevation_deg=8.0)
+    world = build_world(p, 0)
+    world.sun = np.array([0.0, np.sin(np.radians(8.0)), np.cos(np.radians(8.0))])  # behind the car's start
+    world.sun = world.drive.poses[0][:3, :3] @ world.sun
+    shaded = dict(iter_frames(p, 0, world))
+    for i in plain:
+        for k in (0, 1):
+            assert shaded[i][k].dtype == np.uint8 and (shaded[i][k] <= plain[i][k]).all()
+    assert (shaded[0][0][-20:].astype(int) < plain[0][0][-20:].astype(int) - 10).mean() > 0.1  # the car is 1.8 m wide

@@ -107,6 +107,8 @@ class SimParams:
     bump_rad: float = 0.004  # their pitch amplitude (rad)
     repetitive_fraction: float = 0.0  # facades replaced by an exactly repeating window bay
     bland_fraction: float = 0.0  # facades replaced by almost textureless plaster
+    ego_shadow: float = 0.0  # light taken away in the car's own shadow on the road; 0 = no sun
+    sun_elevation_deg: float = 15.0  # the sun's elevation (deg; its azimuth is random per sequence)
 
     def __post_init__(self):
         if self.resolution not in RESOLUTIONS:
@@ -144,7 +146,9 @@ class SimParams:
                      "bumps_per_km", "bump_rad"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("vignetting", "repetitive_fraction", "bland_fraction"):
+        if not 0 < self.sun_elevation_deg < 90:
+            raise ValueError(f"sun_elevation_deg must be in (0, 90), got {self.sun_elevation_deg}")
+        for name in ("vignetting", "repetitive_fraction", "bland_fraction", "ego_shadow"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.repetitive_fraction + self.bland_fraction > 1:
@@ -155,9 +159,11 @@ class SimParams:
         d = asdict(self)
         d["calib_principal_offset"] = list(self.calib_principal_offset)
         d["replay"] = list(self.replay)
-        on = set(fx.effects_on(self)) - {"bump_rad"}
+        on = set(fx.effects_on(self)) - {"bump_rad", "sun_elevation_deg"}
         if self.bumps_per_km > 0:
             on.add("bump_rad")  # a bump amplitude matters only with bumps
+        if self.ego_shadow > 0:
+            on.add("sun_elevation_deg")  # and the sun's elevation only with its shadow
         if self.length_m == 0:
             d.pop("length_m")  # not recorded at its default (older manifests do not have it)
         for k in fx.CLEAN:
@@ -262,6 +268,8 @@ class World:
     ground_plane: bool = True  # False when the scene brings its own terrain (replayed drives)
     ground_y: object = None  # terrain height y at x-z points (replayed drives); None: flat, y = 0
     vehicles: list = field(default_factory=list)  # moving traffic (dpclite.sim_traffic.Vehicle)
+    sun: np.ndarray | None = None  # direction of the sunlight in G (sim_effects.sun_direction); None: no sun
+    ego_shadow: float = 0.0  # light taken away in the car's shadow
 
     def scene_at(self, i: int):
         """The scene at frame ``i``: the static one plus the vehicles there then."""
@@ -325,7 +333,10 @@ def build_world(params: SimParams, index: int) -> World:
     vehicles = []
     if params.traffic > 0:
         vehicles = make_traffic(np.random.default_rng([params.seed, index, 6]), dr.poses, dr.path, params.traffic)
-    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles)
+    sun = None
+    if params.ego_shadow > 0 and ground_plane:  # (replayed drives bring their own terrain: no shadow there)
+        sun = fx.sun_direction(np.random.default_rng([params.seed, index, 7]), params.sun_elevation_deg)
+    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles, sun, params.ego_shadow)
 
 
 def _arc_and(path: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -343,15 +354,20 @@ def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: d
     """
     T_c0_G = np.linalg.inv(world.drive.poses[i])
     scene = world.scene_at(i)
-    if exposure_s <= 0:
+    shadow = world.sun is not None and world.ego_shadow > 0
+    if exposure_s <= 0 and not shadow:
         return {k: render(scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane)
                 for k, cam in cameras.items()}
-    xi = fx.camera_velocity(world.drive.poses, i)
+    xi = fx.camera_velocity(world.drive.poses, i) if exposure_s > 0 else None
+    polygon = fx.ego_shadow_polygon(world.drive.poses[i], world.sun) if shadow else None
     out = {}
     for k, cam in cameras.items():
-        img, iz = render(scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane,
+        T_cam_G = T_cam_c0[k] @ T_c0_G
+        img, iz = render(scene, textures, cam, T_cam_G, colour=k >= 2, ground_plane=world.ground_plane,
                          return_depth=True)
-        out[k] = fx.motion_blur(img, iz, cam.K, T_cam_c0[k], xi, exposure_s)
+        if shadow:  # in the light that reaches the sensor, before the exposure integrates it
+            img = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, polygon, world.ego_shadow)
+        out[k] = fx.motion_blur(img, iz, cam.K, T_cam_c0[k], xi, exposure_s) if exposure_s > 0 else img
     return out
 
 
@@ -456,7 +472,7 @@ class Sensor:
         p = params
         self.p = p
         self.on = bool(p.sensor_electrons > 0 or p.read_noise > 0 or p.vignetting > 0 or p.light_sigma > 0
-                       or p.ae_tau_s > 0 or p.exposure_ms > 0)
+                       or p.ae_tau_s > 0 or p.exposure_ms > 0 or p.ego_shadow > 0)  # float radiance in
         self.light = fx.illumination(np.random.default_rng([p.seed, index, 4]), n, p.light_sigma)
         self.rng = np.random.default_rng([p.seed, index, 7])
         self.vig = fx.vignette(shape, p.vignetting, (P0[0, 2], P0[1, 2])) if p.vignetting > 0 else None
@@ -653,6 +669,7 @@ EFFECT_GROUPS = {
     "traffic": ("traffic",),
     "bumps": ("bumps_per_km", "bump_rad"),
     "texture": ("repetitive_fraction", "bland_fraction"),
+    "sun": ("ego_shadow", "sun_elevation_deg"),
 }
 
 
@@ -699,11 +716,13 @@ EFFECT_FLAGS = {  # field: (flag, type, nargs, help)
     "vignetting": ("--vignetting", float, None, "fraction of light lost in the image corners"),
     "light_sigma": ("--light", float, None, "log-std of the drifting illumination"),
     "ae_tau_s": ("--ae-tau", float, None, "auto-exposure time constant (s); 0 = none"),
-    "traffic": ("--traffic", float, None, "moving traffic density (1 = the kitti preset's)"),
+    "traffic": ("--traffic", float, None, "moving traffic density (1: a leading vehicle a third of the time, an oncoming one every ~8 s)"),
     "bumps_per_km": ("--bumps", float, None, "road bumps per km (pitch oscillations, in the poses)"),
     "bump_rad": ("--bump-rad", float, None, "bump pitch amplitude (rad)"),
     "repetitive_fraction": ("--repetitive", float, None, "fraction of facades with an exactly repeating pattern"),
     "bland_fraction": ("--bland", float, None, "fraction of almost textureless facades"),
+    "ego_shadow": ("--ego-shadow", float, None, "light taken away in the car's own shadow (0 = no sun)"),
+    "sun_elevation_deg": ("--sun-elevation", float, None, "the sun's elevation (deg), azimuth random per sequence"),
 }
 CLI_FLAGS = {  # SimParams field -> command-line flag, to name the flag in error messages
     "n_sequences": "--sequences",

@@ -21,6 +21,10 @@ the estimator or in a corrupted estimate:
 - **traffic** (:mod:`dpclite.sim_traffic`): vehicles that move on their own.
 - **car dynamics** (:func:`add_bumps`): fast pitch oscillations on road bumps, in the poses.
 - **hard texture** (:func:`retexture`): repetitive and almost textureless facades.
+- **sun and the car's own shadow** (:func:`ego_shadow_polygon`, :func:`cast_ego_shadow`): a
+  low sun (``sun_elevation_deg``, a random azimuth per sequence) casts the car's shadow on the
+  road; it moves with the car, so its edge is a feature that does not move with the scene, and
+  it swings round in turns. ``ego_shadow`` is the fraction of the light it takes away.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 import cv2
 
+from dpclite.datasets.sim_render import _clip_near
 from dpclite.geometry.lie import se3_exp, se3_log, so3_exp
 
 # ----------------------------------------------------------------------------- presets
@@ -47,13 +52,16 @@ CLEAN = {
     "bump_rad": 0.004,
     "repetitive_fraction": 0.0,
     "bland_fraction": 0.0,
+    "ego_shadow": 0.0,
+    "sun_elevation_deg": 15.0,
 }
 
 #: Presets: each maps effect fields to values. ``kitti``'s mix was tuned (seed 100, and seed
 #: 2018's sequences 00-02) so that the course's S-VO (gray pair) errs in real S-VOs' range on
 #: KITTI, 1.5-3.5 % and 6-15 millideg/m mean segment errors; on seed 2018's sequences 03-05
 #: (not tuned on) it measured 1.9 % and 7.0 millideg/m on average (0.75-3.4 %, 3.9-10.3 per
-#: sequence). ``benchmarks/dataset_bench.py`` measures the whole default dataset.
+#: sequence). The sun and the car's shadow were added to the mix afterwards (2026-12-17), not
+#: tuned: chapter 6 and ``benchmarks/dataset_bench.py`` measure the whole default dataset.
 PRESETS = {
     "clean": {},
     "kitti": {
@@ -71,6 +79,8 @@ PRESETS = {
         "bump_rad": 0.004,
         "repetitive_fraction": 0.25,
         "bland_fraction": 0.2,
+        "ego_shadow": 0.5,
+        "sun_elevation_deg": 10.0,
     },
 }
 #: What the kitti preset changes in the dataset's size (the small scale; full keeps KITTI lengths).
@@ -344,3 +354,70 @@ def retexture(rng: np.random.Generator, scene, repetitive: float, bland: float):
     from dataclasses import replace
 
     return replace(scene, material=mat)
+
+
+# ----------------------------------------------------------------------------- sun, the car's shadow
+#: The ego car as a box in camera-0 coordinates (m; x right, y down, z forward): 1.8 m wide and
+#: 4.4 m long, its roof 0.2 m below the camera (1.45 m above the road), its underside 0.3 m above
+#: the road; camera 0 sits 0.27 m left of the car's centre line, as on KITTI's roof rack.
+CAR_BOX = ((-0.63, 1.17), (0.2, 1.35), (-3.0, 1.4))
+
+
+def sun_direction(rng: np.random.Generator, elevation_deg: float) -> np.ndarray:
+    """Direction of the sunlight in G (from the sun to the scene; y down, so its y is positive), at
+    ``elevation_deg`` above the horizon and a random azimuth."""
+    if not 0 < elevation_deg < 90:
+        raise ValueError(f"sun elevation must be in (0, 90) degrees, got {elevation_deg}")
+    az = rng.uniform(0.0, 2.0 * np.pi)
+    e = np.radians(elevation_deg)
+    return np.array([np.cos(e) * np.sin(az), np.sin(e), np.cos(e) * np.cos(az)])
+
+
+def ego_shadow_polygon(T_G_c0: np.ndarray, sun: np.ndarray) -> np.ndarray:
+    """The car's shadow on the ground plane y = 0 of G: the convex hull of the :data:`CAR_BOX`
+    corners (at the car's pose ``T_G_c0``) projected along the sunlight ``sun``; ``[m, 3]`` in G."""
+    xs, ys, zs = CAR_BOX
+    corners = np.array([[x, y, z, 1.0] for x in xs for y in ys for z in zs])
+    P = (T_G_c0 @ corners.T).T[:, :3]
+    on_ground = P + (-P[:, 1] / sun[1])[:, None] * sun  # P + t sun with y = 0
+    hull = cv2.convexHull(on_ground[:, [0, 2]].astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    return np.column_stack([hull[:, 0], np.zeros(len(hull)), hull[:, 1]])
+
+
+def ground_inverse_depth(K: np.ndarray, T_cam_G: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Inverse depth ``1/z`` of the ground plane y = 0 at every pixel (<= 0 where a pixel's ray misses it)."""
+    H, W = shape
+    R, t = T_cam_G[:3, :3], T_cam_G[:3, 3]
+    n_c = R @ np.array([0.0, -1.0, 0.0])
+    c = (np.linalg.inv(K).T @ n_c) / float(n_c @ t)
+    u = np.arange(W, dtype=np.float64)
+    v = np.arange(H, dtype=np.float64)
+    return ((c[0] * u)[None, :] + (c[1] * v)[:, None] + c[2]).astype(np.float32)
+
+
+def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
+                    polygon_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
+    """``img`` with the ground pixels inside the shadow ``polygon_G`` (:func:`ego_shadow_polygon`)
+    darkened by the factor ``1 - darkness``, its edge softened by a penumbra of ``penumbra_px``.
+
+    Only pixels that show the ground are darkened: those whose rendered inverse depth is the
+    ground plane's (a vehicle standing in the shadow region keeps its own shading). Returns float32.
+    """
+    out = img.astype(np.float32)
+    q = _clip_near((T_cam_G[:3, :3] @ polygon_G.T).T + T_cam_G[:3, 3], 0.3)
+    if darkness <= 0 or len(q) < 3:
+        return out
+    uv = (K @ q.T).T
+    uv = np.clip(uv[:, :2] / uv[:, 2:3], -1e5, 1e5)
+    H, W = inv_depth.shape
+    mask = np.zeros((H, W), np.uint8)
+    cv2.fillPoly(mask, [np.round(uv * 16).astype(np.int32)], 255, lineType=cv2.LINE_AA, shift=4)
+    if not mask.any():
+        return out
+    m = mask.astype(np.float32) / 255.0
+    if penumbra_px > 0:
+        m = cv2.GaussianBlur(m, (0, 0), penumbra_px)
+    iz_ground = ground_inverse_depth(K, T_cam_G, (H, W))
+    m *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
+    factor = 1.0 - float(darkness) * m
+    return out * (factor[..., None] if out.ndim == 3 else factor)
