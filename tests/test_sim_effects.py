@@ -408,3 +408,36 @@ def test_frames_with_the_shadow_are_the_plain_ones_darkened():
         for k in (0, 1):
             assert shaded[i][k].dtype == np.uint8 and (shaded[i][k] <= plain[i][k]).all()
     assert (shaded[0][0][-20:].astype(int) < plain[0][0][-20:].astype(int) - 10).mean() > 0.1  # the car is 1.8 m wide
+
+
+def test_glare_peaks_at_the_sun_and_fades_with_the_angle():
+    P, (W, H) = true_projections("half")
+    K = P[0][:, :3]
+    e = np.radians(5.0)
+    to_sun = np.array([np.sin(np.radians(8.0)), -np.sin(e), 1.0])  # ahead, a little right and up (y down)
+    to_sun /= np.linalg.norm(to_sun)
+    g = fx.glare_image(K, np.eye(4), -to_sun, (H, W), peak=80.0)
+    p = K @ to_sun
+    u0, v0 = p[:2] / p[2]
+    vi, ui = np.unravel_index(np.argmax(g), g.shape)
+    assert abs(ui - u0) <= 1 and abs(vi - v0) <= 1 and g.max() == pytest.approx(80.0, rel=0.01)
+    # 3 degrees away: half the peak; the far corner (about 25 degrees away): under 2 %
+    r3 = K[0, 0] * np.tan(np.radians(3.0))
+    assert g[int(round(v0)), int(round(u0 - r3))] == pytest.approx(40.0, rel=0.05)
+    assert g[-1, 0] < 0.02 * 80.0
+    # the sun behind the camera: almost nothing reaches the image
+    assert fx.glare_image(K, np.eye(4), to_sun, (H, W), peak=80.0).max() < 1.0
+
+
+def test_sun_in_view_only_on_the_sky_inside_the_frame():
+    cam, T_G_c0, img, iz = _flat_view()
+    T = np.linalg.inv(T_G_c0)
+    up_ahead = -np.array([0.0, -np.sin(np.radians(5.0)), np.cos(np.radians(5.0))])  # sunlight towards -z, from ahead
+    assert fx.sun_in_view(cam.K, T, up_ahead, iz)
+    below_ahead = np.array([0.0, -np.sin(np.radians(5.0)), -np.cos(np.radians(5.0))])  # its image on the road
+    assert not fx.sun_in_view(cam.K, T, below_ahead, iz)
+    behind = np.array([0.0, np.sin(np.radians(5.0)), np.cos(np.radians(5.0))])
+    assert not fx.sun_in_view(cam.K, T, behind, iz)
+    hidden = iz.copy()
+    hidden[:] = 0.05  # a wall in front of everything
+    assert not fx.sun_in_view(cam.K, T, up_ahead, hidden)

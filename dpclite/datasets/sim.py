@@ -109,6 +109,7 @@ class SimParams:
     bland_fraction: float = 0.0  # facades replaced by almost textureless plaster
     ego_shadow: float = 0.0  # light taken away in the car's own shadow on the road; 0 = no sun
     sun_elevation_deg: float = 15.0  # the sun's elevation (deg; its azimuth is random per sequence)
+    glare: float = 0.0  # lens glare round the sun when it is in view (gray levels at the sun); 0 = none
 
     def __post_init__(self):
         if self.resolution not in RESOLUTIONS:
@@ -148,6 +149,8 @@ class SimParams:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.sun_elevation_deg < 90:
             raise ValueError(f"sun_elevation_deg must be in (0, 90), got {self.sun_elevation_deg}")
+        if self.glare < 0:
+            raise ValueError(f"glare must be >= 0, got {self.glare}")
         for name in ("vignetting", "repetitive_fraction", "bland_fraction", "ego_shadow"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -162,8 +165,8 @@ class SimParams:
         on = set(fx.effects_on(self)) - {"bump_rad", "sun_elevation_deg"}
         if self.bumps_per_km > 0:
             on.add("bump_rad")  # a bump amplitude matters only with bumps
-        if self.ego_shadow > 0:
-            on.add("sun_elevation_deg")  # and the sun's elevation only with its shadow
+        if self.ego_shadow > 0 or self.glare > 0:
+            on.add("sun_elevation_deg")  # and the sun's elevation only with its shadow or glare
         if self.length_m == 0:
             d.pop("length_m")  # not recorded at its default (older manifests do not have it)
         for k in fx.CLEAN:
@@ -270,6 +273,7 @@ class World:
     vehicles: list = field(default_factory=list)  # moving traffic (dpclite.sim_traffic.Vehicle)
     sun: np.ndarray | None = None  # direction of the sunlight in G (sim_effects.sun_direction); None: no sun
     ego_shadow: float = 0.0  # light taken away in the car's shadow
+    glare: float = 0.0  # lens glare at the sun (gray levels)
 
     def scene_at(self, i: int):
         """The scene at frame ``i``: the static one plus the vehicles there then."""
@@ -334,9 +338,9 @@ def build_world(params: SimParams, index: int) -> World:
     if params.traffic > 0:
         vehicles = make_traffic(np.random.default_rng([params.seed, index, 6]), dr.poses, dr.path, params.traffic)
     sun = None
-    if params.ego_shadow > 0 and ground_plane:  # (replayed drives bring their own terrain: no shadow there)
+    if (params.ego_shadow > 0 or params.glare > 0) and ground_plane:  # (replayed drives: no sun)
         sun = fx.sun_direction(np.random.default_rng([params.seed, index, 7]), params.sun_elevation_deg)
-    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles, sun, params.ego_shadow)
+    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles, sun, params.ego_shadow, params.glare)
 
 
 def _arc_and(path: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -355,7 +359,8 @@ def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: d
     T_c0_G = np.linalg.inv(world.drive.poses[i])
     scene = world.scene_at(i)
     shadow = world.sun is not None and world.ego_shadow > 0
-    if exposure_s <= 0 and not shadow:
+    glare = world.sun is not None and world.glare > 0
+    if exposure_s <= 0 and not shadow and not glare:
         return {k: render(scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane)
                 for k, cam in cameras.items()}
     xi = fx.camera_velocity(world.drive.poses, i) if exposure_s > 0 else None
@@ -367,6 +372,9 @@ def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: d
                          return_depth=True)
         if shadow:  # in the light that reaches the sensor, before the exposure integrates it
             img = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, polygon, world.ego_shadow)
+        if glare and fx.sun_in_view(cam.K, T_cam_G, world.sun, iz):
+            g = fx.glare_image(cam.K, T_cam_G, world.sun, iz.shape, world.glare)
+            img = img.astype(np.float32) + (g[..., None] if img.ndim == 3 else g)
         out[k] = fx.motion_blur(img, iz, cam.K, T_cam_c0[k], xi, exposure_s) if exposure_s > 0 else img
     return out
 
@@ -472,7 +480,7 @@ class Sensor:
         p = params
         self.p = p
         self.on = bool(p.sensor_electrons > 0 or p.read_noise > 0 or p.vignetting > 0 or p.light_sigma > 0
-                       or p.ae_tau_s > 0 or p.exposure_ms > 0 or p.ego_shadow > 0)  # float radiance in
+                       or p.ae_tau_s > 0 or p.exposure_ms > 0 or p.ego_shadow > 0 or p.glare > 0)  # float radiance in
         self.light = fx.illumination(np.random.default_rng([p.seed, index, 4]), n, p.light_sigma)
         self.rng = np.random.default_rng([p.seed, index, 7])
         self.vig = fx.vignette(shape, p.vignetting, (P0[0, 2], P0[1, 2])) if p.vignetting > 0 else None
@@ -669,7 +677,7 @@ EFFECT_GROUPS = {
     "traffic": ("traffic",),
     "bumps": ("bumps_per_km", "bump_rad"),
     "texture": ("repetitive_fraction", "bland_fraction"),
-    "sun": ("ego_shadow", "sun_elevation_deg"),
+    "sun": ("ego_shadow", "sun_elevation_deg", "glare"),
 }
 
 
@@ -723,6 +731,7 @@ EFFECT_FLAGS = {  # field: (flag, type, nargs, help)
     "bland_fraction": ("--bland", float, None, "fraction of almost textureless facades"),
     "ego_shadow": ("--ego-shadow", float, None, "light taken away in the car's own shadow (0 = no sun)"),
     "sun_elevation_deg": ("--sun-elevation", float, None, "the sun's elevation (deg), azimuth random per sequence"),
+    "glare": ("--glare", float, None, "lens glare round the sun when in view (gray levels at the sun)"),
 }
 CLI_FLAGS = {  # SimParams field -> command-line flag, to name the flag in error messages
     "n_sequences": "--sequences",

@@ -24,7 +24,10 @@ the estimator or in a corrupted estimate:
 - **sun and the car's own shadow** (:func:`ego_shadow_polygon`, :func:`cast_ego_shadow`): a
   low sun (``sun_elevation_deg``, a random azimuth per sequence) casts the car's shadow on the
   road; it moves with the car, so its edge is a feature that does not move with the scene, and
-  it swings round in turns. ``ego_shadow`` is the fraction of the light it takes away.
+  it swings round in turns. ``ego_shadow`` is the fraction of the light it takes away. When the
+  sun is in view (:func:`sun_in_view`: in the frame, on the sky), **glare** (:func:`glare_image`):
+  light scattered in the lens round the sun's image, ``glare`` gray levels at the sun and falling
+  off with the angle from it, which washes out the corners near it.
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ CLEAN = {
     "bland_fraction": 0.0,
     "ego_shadow": 0.0,
     "sun_elevation_deg": 15.0,
+    "glare": 0.0,
 }
 
 #: Presets: each maps effect fields to values. ``kitti``'s mix was tuned (seed 100, and seed
@@ -81,6 +85,7 @@ PRESETS = {
         "bland_fraction": 0.2,
         "ego_shadow": 0.5,
         "sun_elevation_deg": 10.0,
+        "glare": 80.0,
     },
 }
 #: What the kitti preset changes in the dataset's size (the small scale; full keeps KITTI lengths).
@@ -421,3 +426,30 @@ def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam
     m *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
     factor = 1.0 - float(darkness) * m
     return out * (factor[..., None] if out.ndim == 3 else factor)
+
+
+def sun_in_view(K: np.ndarray, T_cam_G: np.ndarray, sun: np.ndarray, inv_depth: np.ndarray) -> bool:
+    """True when the sun's image falls inside the frame on the sky (inverse depth 0): not behind
+    the camera, outside the field of view, or hidden by a building or a vehicle."""
+    to_sun = T_cam_G[:3, :3] @ (-np.asarray(sun, float))
+    if to_sun[2] <= 1e-6:
+        return False
+    p = K @ to_sun
+    u, v = int(round(p[0] / p[2])), int(round(p[1] / p[2]))
+    H, W = inv_depth.shape
+    return 0 <= u < W and 0 <= v < H and inv_depth[v, u] == 0
+
+
+def glare_image(K: np.ndarray, T_cam_G: np.ndarray, sun: np.ndarray, shape: tuple[int, int], peak: float,
+                width_deg: float = 3.0) -> np.ndarray:
+    """Veiling glare (float32 gray levels to add to the radiance): ``peak / (1 + (theta / width)^2)``
+    at a pixel whose ray is ``theta`` away from the direction towards the sun (``-sun``, G). The sun
+    is at infinity, so its glare moves with the camera's rotation only; it reaches the image even
+    when the sun itself is just outside it, and is ~0 far from it."""
+    H, W = shape
+    to_sun = T_cam_G[:3, :3] @ (-np.asarray(sun, float))
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(K).T
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    theta = np.degrees(np.arccos(np.clip(rays @ to_sun, -1.0, 1.0)))
+    return (peak / (1.0 + (theta / width_deg) ** 2)).astype(np.float32)
