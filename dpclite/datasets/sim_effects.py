@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 import cv2
 
-from dpclite.datasets.sim_render import _clip_near
+from dpclite.datasets.sim_render import _clip_near, ground_inverse_depth
 from dpclite.geometry.lie import se3_exp, se3_log, so3_exp
 
 # ----------------------------------------------------------------------------- presets
@@ -389,17 +389,6 @@ def ego_shadow_polygon(T_G_c0: np.ndarray, sun: np.ndarray) -> np.ndarray:
     return np.column_stack([hull[:, 0], np.zeros(len(hull)), hull[:, 1]])
 
 
-def ground_inverse_depth(K: np.ndarray, T_cam_G: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Inverse depth ``1/z`` of the ground plane y = 0 at every pixel (<= 0 where a pixel's ray misses it)."""
-    H, W = shape
-    R, t = T_cam_G[:3, :3], T_cam_G[:3, 3]
-    n_c = R @ np.array([0.0, -1.0, 0.0])
-    c = (np.linalg.inv(K).T @ n_c) / float(n_c @ t)
-    u = np.arange(W, dtype=np.float64)
-    v = np.arange(H, dtype=np.float64)
-    return ((c[0] * u)[None, :] + (c[1] * v)[:, None] + c[2]).astype(np.float32)
-
-
 def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
                     polygon_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
     """``img`` with the ground pixels inside the shadow ``polygon_G`` (:func:`ego_shadow_polygon`)
@@ -422,7 +411,9 @@ def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam
     m = mask.astype(np.float32) / 255.0
     if penumbra_px > 0:
         m = cv2.GaussianBlur(m, (0, 0), penumbra_px)
-    iz_ground = ground_inverse_depth(K, T_cam_G, (H, W))
+    iz_ground = ground_inverse_depth(K, T_cam_G, W, H)
+    if iz_ground is None:  # the camera in the ground plane: it sees no ground
+        return out
     m *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
     factor = 1.0 - float(darkness) * m
     return out * (factor[..., None] if out.ndim == 3 else factor)

@@ -399,6 +399,27 @@ def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:
     return np.array(out) if out else np.zeros((0, 3))
 
 
+def _ground_distance(T_cam_G: np.ndarray) -> float:
+    """``n_c . t``: the signed distance term of the ground plane y = 0 in camera coordinates
+    (the plane is ``n_c . X = d`` with ``n_c`` its "up" normal, -y of G, seen from the camera)."""
+    n_c = T_cam_G[:3, :3] @ np.array([0.0, -1.0, 0.0])
+    return float(n_c @ T_cam_G[:3, 3])
+
+
+def ground_inverse_depth(K: np.ndarray, T_cam_G: np.ndarray, width: int, height: int) -> np.ndarray | None:
+    """Inverse depth ``1/z`` of the ground plane y = 0 of G at every pixel, float32 ``[height,
+    width]`` (<= 0 where a pixel's ray misses it; :func:`render` draws the ground from it);
+    ``None`` when the camera lies in the plane. ``1/z = n_c . K^-1 [u, v, 1] / d``."""
+    d = _ground_distance(T_cam_G)
+    if abs(d) <= 1e-9:
+        return None
+    n_c = T_cam_G[:3, :3] @ np.array([0.0, -1.0, 0.0])
+    c = ((np.linalg.inv(np.asarray(K, float)).T @ n_c) / d).astype(np.float32)
+    u = np.arange(width, dtype=np.float32)
+    v = np.arange(height, dtype=np.float32)
+    return (c[0] * u)[None, :] + (c[1] * v)[:, None] + c[2]
+
+
 def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, colour: bool = False,
            return_depth: bool = False, ground_plane: bool = True):
     """Render ``scene`` (plus the ground plane y = 0, unless ``ground_plane`` is False, and the sky)
@@ -416,19 +437,12 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
     u = np.arange(W, dtype=np.float32)
     v = np.arange(H, dtype=np.float32)
 
-    def inv_depth_coeffs(n_c, d):
-        # 1/z = n_c . K^-1 [u, v, 1] / d  (plane n_c . X = d in camera coordinates)
-        c = (Kinv.T @ n_c) / d
-        return c.astype(np.float32)
-
     # --- ground plane y = 0 (normal "up" = -y in G), periodic texture
-    n_c = R @ np.array([0.0, -1.0, 0.0])
-    d = float(n_c @ t)  # n_c . X for X = R*0 + t on the plane ... plane: n_c.(X - t) = 0 -> n_c.X = n_c.t
+    d = _ground_distance(T_cam_G)
     zbuf = np.zeros((H, W), np.float32)
     gid = MATERIAL_IDS["ground"]
-    if ground_plane and abs(d) > 1e-9:
-        c = inv_depth_coeffs(n_c, d)
-        iz = (c[0] * u)[None, :] + (c[1] * v)[:, None] + c[2]
+    iz = ground_inverse_depth(K, T_cam_G, W, H) if ground_plane else None
+    if iz is not None:
         ground = iz > 1.0 / FAR
         rows = np.nonzero(ground.any(axis=1))[0]
         if len(rows):
