@@ -26,14 +26,13 @@ import argparse
 import json
 import shutil
 import time
-from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from dpclite import paths
+from dpclite import parallel, paths
 from dpclite.datasets import kitti
 
 KAPPA = (-0.3, 0.2, 0.01)  # the paper's coefficients (kappa_1, kappa_2, kappa_3)
@@ -293,9 +292,9 @@ def distort_dataset(src_root: str | Path, out_root: str | Path, sequences=None, 
     t0 = time.perf_counter()
     # one thread per sequence and core (dpclite.paths.workers): OpenCV's decoding, remapping and
     # encoding release the GIL; each sequence's files are the same bytes as from one thread
-    with ThreadPoolExecutor(paths.workers(len(seqs))) as pool:
-        done = list(pool.map(lambda s: distort_sequence(src_root, s, out_root, kappa), seqs))
-    summaries = dict(zip(seqs, done))
+    done = parallel.side_by_side(lambda s: distort_sequence(src_root, s, out_root, kappa), seqs,
+                                 paths.workers(len(seqs)))
+    summaries = dict(zip(seqs, list(done)))
     manifest_path.write_text(json.dumps({**wanted, "source": str(src_root), "summary": summaries,
                                          "seconds": round(time.perf_counter() - t0, 1)}, indent=1))
     return out_root

@@ -35,7 +35,6 @@ import os
 import shutil
 import sys
 import time
-import subprocess
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields
@@ -44,7 +43,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dpclite import paths
+from dpclite import parallel, paths
 from dpclite.datasets import kitti
 from dpclite.datasets import sim_effects as fx
 from dpclite.datasets.sim_render import Camera, Scene, make_textures, render
@@ -607,21 +606,15 @@ def _build_lock(root: Path, timeout_s: float = 3600.0):
 
 
 def _generate_in_subprocess(p: SimParams, index: int, root: Path, progress: bool) -> dict:
-    """:func:`generate_sequence` in a fresh Python process (a script that builds a dataset needs no
-    ``__main__`` guard, unlike ``multiprocessing``); returns its summary."""
+    """:func:`generate_sequence` in a fresh Python process (:mod:`dpclite.parallel`); its summary."""
     job = json.dumps({"params": asdict(p), "index": index, "root": str(root), "progress": progress})
     code = "import sys; from dpclite.datasets.sim import _subprocess_main; _subprocess_main(sys.stdin.read())"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "-c", code], input=job, stdout=subprocess.PIPE, text=True, env=env)
-    if done.returncode != 0:
-        raise RuntimeError(f"{root}: rendering sequence {index:02d} failed in its process "
-                           f"(exit code {done.returncode}; its error is printed above)")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    out = parallel.python_process(code, stdin=job, what=f"{root}: rendering sequence {index:02d}")
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def _subprocess_main(job: str) -> None:
     job = json.loads(job)
-    cv2.setNumThreads(1)  # one process per core already
     summary = generate_sequence(SimParams(**job["params"]), job["index"], Path(job["root"]), job["progress"])
     print(json.dumps(summary))
 
@@ -647,13 +640,12 @@ def _build(root: Path, p: SimParams, wanted: dict, progress: bool) -> Path:
             if progress:
                 print(f"sequence {index:02d}: {sequences[f'{index:02d}']}", file=sys.stderr)
     else:  # sequences are independent (own seeds): one process per core, the same bytes as one process
-        with ThreadPoolExecutor(n_workers) as pool:
-            futures = {index: pool.submit(_generate_in_subprocess, p, index, root, progress)
-                       for index in range(p.n_sequences)}
-            for index, fut in futures.items():
-                sequences[f"{index:02d}"] = fut.result()
-                if progress:
-                    print(f"sequence {index:02d}: {sequences[f'{index:02d}']}", file=sys.stderr)
+        done = parallel.side_by_side(lambda index: _generate_in_subprocess(p, index, root, progress),
+                                     range(p.n_sequences), n_workers)
+        for index, summary in enumerate(done):
+            sequences[f"{index:02d}"] = summary
+            if progress:
+                print(f"sequence {index:02d}: {summary}", file=sys.stderr)
     manifest = {**wanted, "sequences": sequences, "build_seconds": round(time.perf_counter() - t0, 1)}
     manifest_path.write_text(json.dumps(manifest, indent=1))  # written last: a half-built dataset is rebuilt
     return root

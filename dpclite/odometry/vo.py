@@ -30,8 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -486,11 +484,9 @@ def run_vo(seq, frames: tuple[int, int | None] | None = None, camera: str = "gra
 def run_vo_many(seqs, frames: tuple[int, int | None] | None = None, camera: str = "gray",
                 progress: bool = False) -> list[VOResult]:
     """:func:`run_vo` (default parameters, cached) over several sequences, those not yet in the
-    cache computed side by side, one process per core (:func:`dpclite.paths.workers`); the
+    cache computed side by side, one process per core (:mod:`dpclite.parallel`); the
     results are read back from the cache in order, the same as one :func:`run_vo` call each."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from dpclite import paths
+    from dpclite import parallel, paths
     from dpclite.odometry.stereo_camera import camera_indices
 
     seqs = list(seqs)
@@ -502,20 +498,16 @@ def run_vo_many(seqs, frames: tuple[int, int | None] | None = None, camera: str 
             missing.append((seq, ab))
     n_workers = paths.workers(len(missing))
     if len(missing) > 1 and n_workers > 1:
+        code = ("import sys; from dpclite.datasets.kitti import Sequence; from dpclite.vo import run_vo; "
+                "run_vo(Sequence(sys.argv[1], sys.argv[2]), (int(sys.argv[3]), int(sys.argv[4])), sys.argv[5], "
+                "cache=True, progress=sys.argv[6] == '1')")
+
         def one(item):
             seq, (a, b) = item
-            code = ("import sys; from dpclite.datasets.kitti import Sequence; from dpclite.vo import run_vo; "
-                    "run_vo(Sequence(sys.argv[1], sys.argv[2]), (int(sys.argv[3]), int(sys.argv[4])), sys.argv[5], "
-                    "cache=True, progress=sys.argv[6] == '1')")
-            env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENCV_FOR_THREADS_NUM": "1"}
-            rc = subprocess.run([sys.executable, "-c", code, str(seq.root), seq.seq_id, str(a), str(b), camera,
-                                 "1" if progress else "0"], env=env).returncode
-            if rc != 0:
-                raise RuntimeError(f"{seq.path}: the VO of frames {a}:{b} failed in its process (exit code {rc}; "
-                                   "its error is printed above)")
+            parallel.python_process(code, seq.root, seq.seq_id, a, b, camera, int(progress),
+                                    what=f"{seq.path}: the VO of frames {a}:{b}")
 
-        with ThreadPoolExecutor(n_workers) as pool:
-            list(pool.map(one, missing))
+        list(parallel.side_by_side(one, missing, n_workers))
     return [run_vo(seq, frames, camera, cache=True, progress=progress) for seq in seqs]
 
 
