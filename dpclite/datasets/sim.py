@@ -161,11 +161,8 @@ class SimParams:
         d = asdict(self)
         d["calib_principal_offset"] = list(self.calib_principal_offset)
         d["replay"] = list(self.replay)
-        on = set(fx.effects_on(self)) - {"bump_rad", "sun_elevation_deg"}
-        if self.bumps_per_km > 0:
-            on.add("bump_rad")  # a bump amplitude matters only with bumps
-        if self.ego_shadow > 0 or self.glare > 0:
-            on.add("sun_elevation_deg")  # and the sun's elevation only with its shadow or glare
+        active = set(fx.effects_on(self))
+        on = (active - set(fx.ONLY_WITH)) | {k for k, needs in fx.ONLY_WITH.items() if active & set(needs)}
         if self.length_m == 0:
             d.pop("length_m")  # not recorded at its default (older manifests do not have it)
         for k in fx.CLEAN:

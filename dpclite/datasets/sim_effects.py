@@ -60,6 +60,9 @@ CLEAN = {
     "glare": 0.0,
 }
 
+#: Effect fields that matter only when one of the listed fields is on (a manifest records them only then).
+ONLY_WITH = {"bump_rad": ("bumps_per_km",), "sun_elevation_deg": ("ego_shadow", "glare")}
+
 #: Presets: each maps effect fields to values. ``kitti``'s mix was tuned (seed 100, and seed
 #: 2018's sequences 00-02) so that the course's S-VO (gray pair) errs in real S-VOs' range on
 #: KITTI, 1.5-3.5 % and 6-15 millideg/m mean segment errors; on seed 2018's sequences 03-05
