@@ -92,8 +92,8 @@ def test_mean_errors_skips_sequences_without_segments():
     assert m["n_flagged"] == 1 and m["n_sequences"] == 2
 
 
-def test_without_worst_frames_repairs_the_gross_failures(rng):
-    from dpclite.evaluation.ablation import without_worst_frames
+def test_repairing_the_worst_frames_removes_the_gross_failures(rng):
+    from dpclite.evaluation.ablation import repair_worst_frames
 
     gt = drive(rng, 700)
     rel = np.linalg.inv(gt[:-1]) @ gt[1:]
@@ -101,12 +101,13 @@ def test_without_worst_frames_repairs_the_gross_failures(rng):
     bad[[100, 400], :3, 3] += [0.0, 0.0, 3.0]  # two gross failures, nothing else wrong
     vo = poses_from_relative(bad)
     run = {"vo_poses": vo, "gt_poses": gt, "per_frame": frame_errors(vo, gt)}
-    before = without_worst_frames(run, 0.0)
-    after = without_worst_frames(run, 2 / 699)
+    before = repair_worst_frames(run, 0.0)
+    after = repair_worst_frames(run, 2 / 699)
     assert before["n_replaced"] == 0 and before["seg_trans_pct"] > 0.5
     assert after["n_replaced"] == 2 and after["seg_trans_pct"] < 1e-6
+    assert after["per_frame"]["trans_m"].max() < 1e-9 and np.allclose(after["vo_poses"], gt)
     with pytest.raises(ValueError, match="fraction"):
-        without_worst_frames(run, 1.5)
+        repair_worst_frames(run, 1.5)
 
 
 def test_ablation_is_numpy_only_and_has_its_short_name():

@@ -26,7 +26,6 @@ import numpy as np
 
 from dpclite.datasets.kitti import Sequence, list_sequences
 from dpclite.evaluation import metrics
-from dpclite.geometry.lie import se3_inv, so3_angle
 from dpclite.geometry.trajectory import relative_from_poses, select_frames, trajectory_distances
 
 #: The scalar errors of a run, averaged over sequences by :func:`mean_errors`.
@@ -36,33 +35,24 @@ SCALARS = ("length_m", "seg_trans_pct", "seg_rot_millideg_per_m", "pair_trans_pc
 
 def frame_errors(est, gt) -> dict:
     """Each frame's motion error: for the motion ``i-1 -> i`` (index i-1 of the arrays), the error
-    pose ``(P_{i-1}^-1 P_i)^-1 (G_{i-1}^-1 G_i)``'s translation (m) and rotation (deg), and the
-    true step (m)."""
-    rel_est = relative_from_poses(est)
-    rel_gt = relative_from_poses(gt)
-    E = se3_inv(rel_est) @ rel_gt
-    return {"trans_m": np.linalg.norm(E[:, :3, 3], axis=1),
-            "rot_deg": np.degrees(np.asarray(so3_angle(E[:, :3, :3]))),
-            "step_m": np.linalg.norm(rel_gt[:, :3, 3], axis=1)}
+    pose ``(P_{i-1}^-1 P_i)^-1 (G_{i-1}^-1 G_i)``'s translation (m) and rotation (deg)
+    (:func:`dpclite.evaluation.metrics.relative_pose_errors` at gap 1), and the true step (m)."""
+    pairs = metrics.relative_pose_errors(est, gt, gaps=(1,))[1]
+    return {"trans_m": pairs["trans_m_per_pair"], "rot_deg": pairs["rot_deg_per_pair"],
+            "step_m": np.diff(trajectory_distances(gt))}
 
 
 def _errors_of_run(seq: Sequence, res) -> dict:
     gt = select_frames(seq.poses, *res.frames)
-    ev = metrics.evaluate_trajectory(res.poses, gt)
     inliers = [s["inliers"] for s in res.stats if s["status"] == "ok"]
-    per_frame = frame_errors(res.poses, gt)
     return {
+        **_scalar_errors(res.poses, gt),
         "seq": seq.seq_id,
         "frames": list(res.frames),
         "length_m": float(trajectory_distances(gt)[-1]),
-        "seg_trans_pct": ev["seg_trans_pct"],
-        "seg_rot_millideg_per_m": ev["seg_rot_millideg_per_m"],
-        "n_segments": ev["n_segments"],
-        "pair_trans_pct": ev["rpe"]["1"]["trans_pct_pooled"],
-        "pair_rot_deg": ev["rpe"]["1"]["rot_deg"],
         "median_inliers": float(np.median(inliers)) if inliers else math.nan,
         "n_flagged": res.n_flagged,
-        "per_frame": per_frame,
+        "per_frame": frame_errors(res.poses, gt),
         "vo_poses": res.poses,
         "gt_poses": gt,
     }
@@ -156,13 +146,6 @@ def repair_worst_frames(run: dict, fraction: float = 0.01) -> dict:
             "per_frame": frame_errors(vo, run["gt_poses"]), "n_replaced": k}
 
 
-def without_worst_frames(run: dict, fraction: float = 0.01) -> dict:
-    """The segment errors of :func:`repair_worst_frames`: how much of the error the rare gross
-    failures cause. Returns ``{"n_replaced", "seg_trans_pct", "seg_rot_millideg_per_m"}``."""
-    fixed = repair_worst_frames(run, fraction)
-    return {k: fixed[k] for k in ("n_replaced", "seg_trans_pct", "seg_rot_millideg_per_m")}
-
-
 def _reduction(before: float, after: float) -> float:
     """Percent of ``before`` removed (negative when ``after`` is worse)."""
     return 100.0 * (1.0 - after / before) if before > 0 and math.isfinite(after) else math.nan
@@ -203,9 +186,8 @@ def blind_corrections(root, train, test, dps=(3, 4, 5), test_dp: int = 4, camera
            "test": {}, "reduction": {}}
     for s in test:
         vo, gt = runs[s]["vo_poses"], runs[s]["gt_poses"]
-        windows = correction_samples(gt, vo, (test_dp,), "nonoverlapping", s)
-        n_win = (len(vo) - 1) // test_dp
-        xi_hat = windows.xi_vo[:n_win]
+        # the non-overlapping windows are exactly the full windows that replace_trajectory corrects
+        xi_hat = correction_samples(gt, vo, (test_dp,), "nonoverlapping", s).xi_vo
         rows = {"svo": _scalar_errors(vo, gt)}
         for name, model in models.items():
             rows[name] = _scalar_errors(replace_trajectory(vo, model.predict(xi_hat), test_dp), gt)

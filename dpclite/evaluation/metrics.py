@@ -251,7 +251,7 @@ def relative_pose_errors(est, gt, gaps: Sequence[int] = DEFAULT_GAPS) -> dict:
     frames (``trans_pct``, percent; pairs where the ground truth did not move are left
     out of that mean) and a rotation angle (``rot_deg``). Returns, per gap g,
     ``{"n_pairs", "trans_pct", "trans_pct_pooled", "rot_deg", "trans_m", "trans_pct_per_pair",
-    "rot_deg_per_pair"}`` with the means first (NaN when the trajectory is shorter than g+1).
+    "trans_m_per_pair", "rot_deg_per_pair"}`` with the means first (NaN when the trajectory is shorter than g+1).
     ``trans_pct_pooled`` is the summed translational error over the summed ground-truth
     distance of the same pairs (%): unlike the mean of per-pair percentages it stays finite in
     meaning when the car creeps at a stop (1 cm wrong on a 2 cm step is 50 %).
@@ -282,6 +282,7 @@ def relative_pose_errors(est, gt, gaps: Sequence[int] = DEFAULT_GAPS) -> dict:
             "rot_deg": float(rot.mean()) if i.size else math.nan,
             "trans_m": float(t_err.mean()) if i.size else math.nan,
             "trans_pct_per_pair": pct,
+            "trans_m_per_pair": t_err,
             "rot_deg_per_pair": rot,
         }
     return out
