@@ -19,7 +19,8 @@ One subpackage per part of the pipeline, each module one concept that names the 
   ``evaluate``, chapter 3); where the S-VO's error comes from and what blind corrections remove
   (``ablation``, chapter 6); tables and figures of the paper's experiment (``tables``, ``plots``).
 - top level: the command line (``__main__``, ``cli``), content fingerprints for caches
-  (``cache``), data folders and the scale knob (``paths``), the course runner
+  (``cache``), data folders, the scale knob and the worker count (``paths``), work side by side
+  (``parallel``), the course runner
   (``course``) and the plot style (``plotting``).
 
 Every module stays importable under its short name as well (``dpclite.lie`` is
