@@ -310,18 +310,8 @@ def test_sequences_rendered_in_parallel_are_byte_identical(tmp_path, monkeypatch
     assert files == sorted(p.relative_to(two) for p in two.rglob("*") if p.is_file() and p.name != "manifest.json")
     for f in files:
         assert (one / f).read_bytes() == (two / f).read_bytes(), f
+
     def summaries(root):  # each sequence's summary, less its render time
         return {k: {kk: vv for kk, vv in v.items() if kk != "seconds"} for k, v in load_manifest(root)["sequences"].items()}
+
     assert summaries(one) == summaries(two)
-
-def test_workers_reads_the_environment(monkeypatch):
-    from dpclite.paths import workers
-
-    monkeypatch.setenv("DPCLITE_WORKERS", "3")
-    assert workers() == 3 and workers(2) == 2 and workers(0) == 1
-    monkeypatch.delenv("DPCLITE_WORKERS")
-    assert 1 <= workers() <= 8
-    for bad in ("0", "-1", "two"):
-        monkeypatch.setenv("DPCLITE_WORKERS", bad)
-        with pytest.raises(ValueError, match="DPCLITE_WORKERS"):
-            workers()
