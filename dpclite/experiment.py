@@ -9,7 +9,10 @@ that they agree and a change of world is one edit:
 - the folds: test sequences, one validation sequence, the rest for training (on KITTI:
   test 00, 02, 05; validation the next sequence; training the rest of 00, 02, 05-10);
 - the window lengths: dp in {3, 4, 5} for training and 4 for testing, {2, 3, 4} and 3
-  on distorted images (paper, section "Training & Testing").
+  on distorted images (paper, section "Training & Testing");
+- the training budget per scale (:data:`EPOCHS`, the network preset) and the one model cache
+  (``data/models/``) that the chapters and ``paper`` share, so a model trained by one is
+  reused by the other.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from pathlib import Path
 PAPER_TEST = ("00", "02", "05")
 PAPER_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")  # the 'residential' ones the paper keeps
 DP = {"plain": ((3, 4, 5), 4), "distorted": ((2, 3, 4), 3)}
+EPOCHS = {"small": 4, "full": 30}  # full: the paper's 30 epochs; small: what fits the chapter's CPU budget
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,28 @@ def folds(root: Path, test: str | None = None) -> list[Fold]:
     return [Fold(tuple(seqs[:-2]), seqs[-2], (seqs[-1],))]
 
 
+def network_preset(scale: str | None = None) -> str:
+    """The DPC-Net preset of a scale: the paper's network at ``full``, the small one otherwise."""
+    from dpclite.paths import scale as current_scale
+
+    return "paper" if (scale or current_scale()) == "full" else "small"
+
+
+def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str = "colour",
+                 epochs: int | None = None, seed: int = 0, scale: str | None = None):
+    """The :class:`dpclite.learning.train.TrainConfig` of a corrector in experiment ``exp``
+    (``plain`` or ``distorted``: its dp of :data:`DP`) at the current scale (``DPCLITE_SCALE``)."""
+    from dpclite.learning.train import TrainConfig
+    from dpclite.paths import scale as current_scale
+
+    if exp not in DP:
+        raise ValueError(f"experiment must be one of {sorted(DP)}, got {exp!r}")
+    scale = scale or current_scale()
+    dps, test_dp = DP[exp]
+    return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=network_preset(scale),
+                       epochs=EPOCHS[scale] if epochs is None else int(epochs), camera=camera, seed=seed)
+
+
 def models_dir() -> Path:
     """Where trained correctors are cached (``data/models/``), shared by the chapters and ``paper``."""
     from dpclite.paths import data_dir
@@ -78,26 +104,41 @@ def models_dir() -> Path:
     return data_dir() / "models"
 
 
-def trained_corrector(root: Path, fold: Fold, config, progress=print) -> Path:
-    """The checkpoint of ``config`` (a :class:`dpclite.learning.train.TrainConfig`) trained on ``fold``
-    of ``root``: read from ``data/models/`` when a model of the same configuration was trained on
-    data of the same content (:mod:`dpclite.cache`), trained and stored otherwise."""
+def corrector_path(root: Path, fold: Fold, config) -> Path:
+    """Where :func:`trained_corrector` keeps the model of ``config`` trained on ``fold`` of ``root``:
+    ``data/models/``, named by a key of the configuration, the fold and the data's content."""
     from dataclasses import asdict
 
     from dpclite.cache import dataset_files, fingerprint
-    from dpclite.learning.train import save_checkpoint, train_from_data
 
     seqs = list(fold.train) + [fold.val]
     key = fingerprint({"kind": "corrector", "config": asdict(config), "train": list(fold.train), "val": fold.val},
                       files=dataset_files(root, seqs), root=root)
-    name = f"{config.model}-{config.loss}-{config.camera}-{key[:16]}.pt"
-    path = models_dir() / name
-    if path.is_file():
+    return models_dir() / f"{config.model}-{config.loss}-{config.camera}-{key[:16]}.pt"
+
+
+def trained_corrector(root: Path, fold: Fold, config, progress=print) -> Path:
+    """The checkpoint of ``config`` (a :class:`dpclite.learning.train.TrainConfig`) trained on ``fold``
+    of ``root``: read from ``data/models/`` when a model of the same configuration was trained on
+    data of the same content (:mod:`dpclite.cache`), trained and stored otherwise. A run that was
+    interrupted (its ``.pt.last`` is there) is resumed from its last epoch."""
+    from dpclite.learning.train import load_checkpoint, save_checkpoint, train_from_data
+
+    path = corrector_path(root, fold, config)
+    last = Path(str(path) + ".last")  # training writes it every epoch; it is removed once the model is final
+    if path.is_file() and not last.is_file():
         return path
+    resume = False
+    if last.is_file() and config.model not in ("constant", "linear"):
+        try:
+            resume = "last_state" in load_checkpoint(last)
+        except (ValueError, OSError):  # a damaged file from a killed run: train afresh
+            resume = False
     t0 = time.perf_counter()
-    progress(f"training {config.model} ({config.loss}) on {', '.join(fold.train)} (validation {fold.val}) of {root}")
-    payload = train_from_data(root, fold.train, [fold.val], config, out=path, progress=progress)
+    progress(f"{'resuming' if resume else 'training'} {config.model} ({config.loss}) on {', '.join(fold.train)} "
+             f"(validation {fold.val}) of {root}")
+    payload = train_from_data(root, fold.train, [fold.val], config, out=path, resume=resume, progress=progress)
     save_checkpoint(path, payload)
-    Path(str(path) + ".last").unlink(missing_ok=True)
+    last.unlink(missing_ok=True)
     progress(f"trained {config.model} ({config.loss}) in {time.perf_counter() - t0:.0f} s -> {path}")
     return path

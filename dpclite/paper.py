@@ -7,9 +7,10 @@ radially distorted copy, eq. 29) and each of its folds:
 2. the correctors, trained on the fold's training sequences at the experiment's dp (3 4 5,
    or 2 3 4 distorted) and kept at the best validation epoch: the blind ``constant`` and
    ``linear`` ones (refitted, they take a second) and DPC-Net with the pose (SE(3), eqs. 2-3),
-   rotation (SO(3), eqs. 17-18) and yaw losses. Models go to
-   ``OUT/models/<experiment>/<fold>/<name>.pt``; a model there with the same training config
-   and data fingerprint is reused, an interrupted one (``.pt.last``) resumed;
+   rotation (SO(3), eqs. 17-18) and yaw losses, with the chapters' budget
+   (:func:`dpclite.experiment.train_config`). Models live in the cache the chapters share
+   (``data/models/``, :func:`dpclite.experiment.trained_corrector`): one of the same
+   configuration trained on data of the same content is reused, an interrupted one resumed;
 3. the correction of each test sequence at the test dp (4, or 3 distorted), fused by the
    pose graph (eqs. 21-25) and unfused (replacement scheme), and the same with the
    ground-truth corrections (``xi = log(T*)``, eq. 1: a perfect corrector). Their Sigma_c is
@@ -19,7 +20,7 @@ radially distorted copy, eq. 29) and each of its folds:
    inside each window. Sigma_v (eq. 23): the VO's own covariances (``--sigma-v vo``) or the
    spread of its errors on the training sequences (``--sigma-v training``);
 4. scoring (m-ATE eq. 30, c-ATE eq. 31, segment errors eq. 32 with the KITTI devkit's
-   segment starts every 10 frames), ``table1.md``, ``table2.md``, ``tables.json``,
+   segment starts every 10 frames), ``table1.md``, ``table2.md``, ``tables.json``, ``removed.md``,
    ``figure5.png`` - ``figure7.png`` and ``README.md`` (machine, stage times, command).
 
 A progress line per stage goes to stderr. Bad input raises ValueError/OSError (one line,
@@ -29,6 +30,7 @@ exit code 2 from ``python -m dpclite``).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import shlex
@@ -89,51 +91,33 @@ def _camera(root: Path, wanted: str, log: Stages) -> str:
     return wanted
 
 
-def _config(name: str, dps, test_dp: int, args, camera: str):
-    from dpclite.learning.train import TrainConfig
-
+def _config(name: str, exp: str, args, camera: str):
     model, loss = CORRECTORS[name]
-    return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=args.preset,
-                       epochs=args.epochs, camera=camera, seed=args.seed)
+    return experiment.train_config(model, loss, exp, camera=camera, epochs=args.epochs, seed=args.seed,
+                                   scale=args.scale)
 
 
-def _corrector(name: str, config, train_data: list, val_data: list, path: Path, log: Stages):
-    """The corrector ``name``: reused from ``path`` (same config and data), resumed, or trained."""
-    from dpclite.learning.correct import LoadedCorrector
-    from dpclite.learning.targets import CorrectionSamples
-    from dpclite.learning.train import (config_dict, data_fingerprint, fit_blind_from_data, load_checkpoint,
-                                        save_checkpoint, train_network)
+def _corrector(name: str, config, root: Path, fold, log: Stages):
+    """The corrector ``name`` from the model cache the chapters share (``data/models/``): reused when a
+    model of the same configuration was trained on data of the same content, resumed when one was
+    interrupted, trained (or, for the blind ones, fitted in a second) otherwise."""
+    from dpclite.learning.correct import load_corrector
+    from dpclite.learning.train import load_checkpoint
 
-    if config.model in ("constant", "linear"):
-        def fit():
-            payload = fit_blind_from_data(train_data, val_data, config)
-            save_checkpoint(path, payload)
-            return payload
-        payload = log.run("train", f"{path}: {name} fitted (blind: refitted every run)", fit)
-        return LoadedCorrector(payload, str(path)), "fitted"
-    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
-    key = data_fingerprint(train, {d.seq_id: d.frames for d in train_data + val_data})
-    wanted = config_dict(config)
-
-    def matches(p: Path, final: bool) -> bool:
-        if not p.is_file():
-            return False
-        try:
-            payload = load_checkpoint(p)
-        except ValueError:
-            return False
-        same = payload.get("config") == wanted and payload.get("data_fingerprint") == key
-        return same and (not final or (payload.get("epoch") == config.epochs and "vo_error_covariance" in payload))
-
-    if matches(path, True):
+    path = experiment.corrector_path(root, fold, config)
+    last = Path(str(path) + ".last")
+    if path.is_file() and not last.is_file():
         payload = log.run("train", f"{path}: {name} reused (same config and data)", lambda: load_checkpoint(path))
-        return LoadedCorrector(payload, str(path)), f"reused (best epoch {payload['best_epoch']} of {config.epochs})"
-    resume = matches(Path(str(path) + ".last"), False)
+        best = f" (best epoch {payload['best_epoch']} of {config.epochs})" if "best_epoch" in payload else ""
+        return load_corrector(path), f"reused{best}: {path}"
+    blind = config.model in ("constant", "linear")
+    done = "fitted" if blind else ("resumed" if last.is_file() else "trained")
     quiet = lambda m: None  # noqa: E731  (the stage line says what happened)
-    payload = log.run("train", f"{path}: {name} {'resumed' if resume else 'trained'} ({config.epochs} epochs)",
-                      lambda: train_network(train_data, val_data, config, out=path, resume=resume, progress=quiet))
-    done = "resumed" if resume else "trained"
-    return LoadedCorrector(payload, str(path)), f"{done} (best epoch {payload['best_epoch']} of {config.epochs})"
+    what = f"{name} {done}" + ("" if blind else f" ({config.epochs} epochs)")
+    log.run("train", f"{path}: {what}", lambda: experiment.trained_corrector(root, fold, config, progress=quiet))
+    corrector = load_corrector(path)
+    best = "" if blind else f" (best epoch {corrector.payload['best_epoch']} of {config.epochs})"
+    return corrector, f"{done}{best}: {path}"
 
 
 # --------------------------------------------------------------------------- one experiment
@@ -158,12 +142,10 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
         ids = list(fold.train) + [fold.val] + list(fold.test)
         data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(ids)} (cached)",
                        lambda: {s: load_sequence(root, s, camera, size, progress=False) for s in ids})
-        train_data, val_data = [data[s] for s in fold.train], [data[fold.val]]
         models = {}
         for name in CORRECTORS:
-            path = Path(args.out) / "models" / exp / fold_name / f"{name}.pt"
             models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
-                name, _config(name, dps, test_dp, args, camera), train_data, val_data, path, log)
+                name, _config(name, exp, args, camera), root, fold, log)
         for seq_id in fold.test:
             d = data[seq_id]
             mode = _sigma_v_mode(d, args.sigma_v)
@@ -226,11 +208,12 @@ def build_tables(scores: dict, results: dict, kitti: bool, epochs: int) -> dict:
     return tables
 
 
-def figures(results: dict, out: Path, log: Stages) -> list[Path]:
+def figures(results: dict, tables: dict, out: Path, log: Stages) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     from dpclite.evaluation import plots
+    from dpclite.evaluation import tables as tab
     from dpclite.plotting import use_course_style
 
     use_course_style()
@@ -260,9 +243,11 @@ def figures(results: dict, out: Path, log: Stages) -> list[Path]:
             gt, est = pick("distorted", show, undistorted)
             written.append(plots.save(plots.error_figure(gt, est, "Figure 7: c-ATE and mean segment errors, "
                                                                   "distorted images"), out / "figure7.png"))
+        doc = json.loads(tab.tables_json(tables))
+        written.append(plots.save(plots.removed_figure(doc), out / "removed.png"))
         return written
 
-    return log.run("figures", "figures 5-7", draw)
+    return log.run("figures", "figures 5-7 and the shares removed", draw)
 
 
 # --------------------------------------------------------------------------- README
@@ -299,8 +284,9 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float) -> str:
     lines = ["# The paper's experiments (this run)", "",
              f"Made by `{command(args)}` (preset {args.preset}) on {source}.", "",
              f"- Machine: {machine_description()}", f"- Total: {total_s:.1f} s", "",
-             "Outputs: `table1.md`, `table2.md`, `tables.json` (NaN as null), `figure5.png`, `figure6.png`, "
-             "`figure7.png`, models under `models/<experiment>/<fold>/`.", "",
+             "Outputs: `table1.md`, `table2.md`, `tables.json` (NaN as null), `removed.md` (the share of the S-VO's "
+             "error each correction removed, beside the paper's; plotted in `removed.png`), `figure5.png`, `figure6.png`, "
+             "`figure7.png`; the models are in the cache the chapters share (`data/models/`, listed below).", "",
              f"Ground-truth corrections (a perfect corrector, `xi = log(T*)`, eq. 1) are fused with Sigma_c = "
              f"the linear corrector's residual covariance on the validation sequence / {TRUTH_SIGMA_C_SCALE:g}. "
              f"Sigma_v of the pose graph: {args.sigma_v} (the VO's own covariances, or its training-set error "
@@ -320,7 +306,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--kitti", type=Path, default=None, metavar="ROOT",
                         help="a KITTI odometry root (default $DPCLITE_KITTI; without either, the synthetic world)")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results/)")
-    parser.add_argument("--epochs", type=int, default=None, help="training epochs (default 8 small, 30 full)")
+    parser.add_argument("--epochs", type=int, default=None,
+                        help="training epochs (default: dpclite.experiment.EPOCHS, 4 small, 30 full, as the chapters)")
     parser.add_argument("--camera", choices=["colour", "gray"], default="colour",
                         help="images the networks see (default colour; gray when the dataset has no colour images)")
     parser.add_argument("--sigma-v", default="training", choices=["training", "vo"],
@@ -334,12 +321,12 @@ def main(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     args.scale = args.scale or paths.scale()
     if args.epochs is None:
-        args.epochs = 30 if args.scale == "full" else 8
+        args.epochs = experiment.EPOCHS[args.scale]
     if args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
     if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
         args.kitti = paths.kitti_root()
-    args.preset = "paper" if args.scale == "full" else "small"
+    args.preset = experiment.network_preset(args.scale)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"--out {out}: exists and is not a folder")
@@ -361,10 +348,28 @@ def main(args: argparse.Namespace) -> int:
     def write_tables():
         for key, table in tables.items():
             (out / f"{key}.md").write_text(tab.table_markdown(key, table))
-        (out / "tables.json").write_text(tab.tables_json(tables))
+        doc = tab.tables_json(tables)
+        (out / "tables.json").write_text(doc)
+        (out / "removed.md").write_text(tab.removed_markdown(json.loads(doc)))
     log.run("tables", f"{', '.join(tables)} into {out}", write_tables)
-    figures(results, out, log)
+    figures(results, tables, out, log)
     (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0))
-    print(f"paper: wrote {out}/table1.md, table2.md, tables.json, figure5-7.png and README.md "
+    print(f"paper: wrote {out}/table1.md, table2.md, tables.json, removed.md, figure5-7.png, removed.png and README.md "
           f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return 0
+
+
+def run(out: Path | str = "results", **options) -> Path:
+    """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
+    command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
+    ``seed``); the output folder is returned."""
+    parser = argparse.ArgumentParser(prog="dpclite paper")
+    add_arguments(parser)
+    args = parser.parse_args([])
+    unknown = sorted(set(options) - set(vars(args)))
+    if unknown:
+        raise TypeError(f"paper.run: unknown option(s) {', '.join(unknown)}; known: {', '.join(sorted(vars(args)))}")
+    vars(args).update(options, out=Path(out))
+    main(args)
+    return Path(out)
+

@@ -1,0 +1,69 @@
+"""``dpclite.experiment``: one training budget per scale and the model cache the chapters and ``paper`` share."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dpclite import experiment
+
+
+def test_train_config_follows_the_scale_and_the_experiments_dp():
+    small = experiment.train_config("dpcnet", "so3", "distorted", scale="small")
+    assert (small.dps, small.val_dp, small.preset, small.epochs) == ((2, 3, 4), 3, "small", experiment.EPOCHS["small"])
+    full = experiment.train_config("dpcnet", exp="plain", scale="full")
+    assert (full.dps, full.val_dp, full.preset, full.epochs) == ((3, 4, 5), 4, "paper", 30)
+    assert experiment.train_config("linear", epochs=2, scale="small").epochs == 2
+    with pytest.raises(ValueError, match="experiment"):
+        experiment.train_config("dpcnet", exp="undistorted")
+
+
+def test_the_model_path_is_keyed_on_config_fold_and_content(tiny_world, tmp_path, monkeypatch):
+    import shutil
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    fold = experiment.folds(tiny_world)[0]
+    cfg = experiment.train_config("linear", scale="small")
+    a = experiment.corrector_path(tiny_world, fold, cfg)
+    assert a.parent == experiment.models_dir() and a == experiment.corrector_path(tiny_world, fold, cfg)
+    assert experiment.corrector_path(tiny_world, fold, experiment.train_config("constant", scale="small")) != a
+    assert experiment.corrector_path(tiny_world, experiment.Fold(fold.train, fold.test[0], (fold.val,)), cfg) != a
+    copy = tmp_path / "copy"
+    shutil.copytree(tiny_world, copy)
+    assert experiment.corrector_path(copy, fold, cfg) == a  # same content elsewhere: the same model
+    pose = copy / "poses" / f"{fold.train[0]}.txt"
+    pose.write_text(pose.read_text().replace("0", "1", 1))
+    assert experiment.corrector_path(copy, fold, cfg) != a  # other content: another model
+
+
+class _Killed(Exception):
+    pass
+
+
+@pytest.mark.slow
+def test_an_interrupted_training_is_resumed_not_taken_as_done(tiny_world, tmp_path, monkeypatch):
+    from dpclite.learning.train import load_checkpoint
+
+    torch.set_num_threads(2)
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    fold = experiment.folds(tiny_world)[0]
+    cfg = experiment.train_config("dpcnet", exp="plain", camera="gray", epochs=2, scale="small")
+
+    def killed_in_epoch_2(message):
+        if message.startswith("epoch 2/"):
+            raise _Killed  # after epoch 1's checkpoint and .last were written, before epoch 2's
+
+    with pytest.raises(_Killed):
+        experiment.trained_corrector(tiny_world, fold, cfg, progress=killed_in_epoch_2)
+    path = experiment.corrector_path(tiny_world, fold, cfg)
+    last = path.with_name(path.name + ".last")
+    assert path.is_file() and last.is_file() and load_checkpoint(path)["epoch"] == 1
+
+    said = []
+    again = experiment.trained_corrector(tiny_world, fold, cfg, progress=said.append)
+    assert again == path and said[0].startswith("resuming"), said
+    assert not any(m.startswith("epoch 1/") for m in said)  # epoch 1 was not trained again
+    done = load_checkpoint(path)
+    assert not last.exists() and done["epoch"] == 2 and "vo_error_covariance" in done
+    said.clear()
+    assert experiment.trained_corrector(tiny_world, fold, cfg, progress=said.append) == path and not said
