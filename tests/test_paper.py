@@ -132,7 +132,7 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     first_s = time.perf_counter() - t0
     err = capsys.readouterr().err
     assert "no colour images" in err and "paper: train:" in err
-    for name in ("table1.md", "table2.md", "tables.json", "figure5.png", "figure6.png", "figure7.png", "README.md"):
+    for name in ("table1.md", "table2.md", "tables.json", "removed.md", "figure5.png", "figure6.png", "figure7.png", "removed.png", "README.md"):
         assert (out / name).stat().st_size > 0, name
     doc = json.loads((out / "tables.json").read_text())
     rows1 = doc["table1"]["sequences"]["02"]["rows"]
@@ -144,17 +144,65 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
         assert rows["truth/none"]["m_ate_trans_m"] < 0.5 * rows["svo"]["m_ate_trans_m"]
     md = (out / "table1.md").read_text()
     assert md.count("| 02 (") == 2 and "every 10 frames" in md
-    models = sorted((out / "models").rglob("*.pt"))
+    models = sorted((tmp_path / "data" / "models").glob("*.pt"))  # the cache the chapters share
     assert len(models) == 10  # 5 correctors x 2 experiments
-    nets = [p for p in models if p.stem in ("pose", "rotation", "yaw")]
-    stamps = {p: p.stat().st_mtime_ns for p in nets}
+    assert not list((tmp_path / "data" / "models").glob("*.last"))  # every run finished
+    nets = [p for p in models if p.name.startswith("dpcnet-")]
+    assert len(nets) == 6
+    stamps = {p: p.stat().st_mtime_ns for p in models}
 
     t0 = time.perf_counter()
     assert main(argv) == 0
     second_s = time.perf_counter() - t0
     err = capsys.readouterr().err
-    assert "trained" not in err and err.count("reused") == 6
-    assert {p: p.stat().st_mtime_ns for p in nets} == stamps
+    assert "trained" not in err and "fitted" not in err and err.count("reused") == 10
+    assert {p: p.stat().st_mtime_ns for p in models} == stamps
     assert second_s < 0.7 * first_s, (first_s, second_s)
     readme = (out / "README.md").read_text()
     assert "python -m dpclite paper" in readme and "--epochs 1" in readme and "| train |" in readme
+
+
+def test_share_removed_is_against_the_svo_row_and_the_papers_means_are_its_claims():
+    assert tables.removed_pct(2.0, 0.5) == 75.0 and tables.removed_pct(2.0, 3.0) == -50.0
+    assert math.isnan(tables.removed_pct(math.nan, 1.0)) and math.isnan(tables.removed_pct(None, 1.0))
+    assert math.isnan(tables.removed_pct(0.0, 1.0))
+    # the paper's claims in its text: DPC-Net (pose) removes about 40 % / 44 % of the segment errors
+    # on KITTI (Table I) and 50 % / 35 % on distorted KITTI (Table II), means over 00, 02 and 05
+    for key, (trans, rot) in (("table1", (40, 44)), ("table2", (50, 35))):
+        mean = tables.paper_removed(key)["Pose"]["mean"]
+        assert abs(mean["seg_trans_pct"] - trans) < 1 and abs(mean["seg_rot_millideg_per_m"] - rot) < 1, key
+    assert abs(tables.paper_removed("table1")["Pose"]["00"]["seg_trans_pct"] - 100 * (1 - 1.62 / 2.88)) < 1e-9
+    doc = json.loads(tables.tables_json({"table1": _table(kitti=False)}))["table1"]
+    got = tables.removed(doc)["02"]
+    assert "svo" not in got and set(got) == set(ROW_KEYS[1:])
+    # _table's row i has metrics scaled by 1 + i: row 1 (constant/posegraph) doubles the S-VO's m-ATE
+    assert got["constant/posegraph"]["m_ate_trans_m"] == -100.0
+    assert math.isnan(got["constant/posegraph"]["seg_trans_pct"])  # no segment: undefined, not 0
+    md = tables.removed_markdown({"table1": doc})
+    assert "| 02 | blind: Constant | -100 | — | -100 |" in md and "| +40 | +44 |" in md
+
+
+def test_paper_run_from_python_rejects_unknown_options(tmp_path):
+    from dpclite import paper
+
+    with pytest.raises(TypeError, match="sigma_v"):
+        paper.run(tmp_path / "r", sigma="vo")
+    assert not (tmp_path / "r").exists()
+
+
+def test_removed_figure_draws_the_fused_shares_and_the_papers_means():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    doc = json.loads(tables.tables_json({"table1": _table(kitti=False), "table2": _table(kitti=False, distorted=True)}))
+    for key in ("table1", "table2"):  # give every row a segment error: row i is 1 + i times the S-VO's
+        for i, row in enumerate(doc[key]["sequences"]["02"]["rows"].values()):
+            row["seg_trans_pct"] = 2.0 * (1 + i)
+    fig = plots.removed_figure(doc)
+    ax = fig.axes[0]  # Table I, translation
+    heights = [b.get_height() for b in ax.patches]
+    want = [tables.removed(doc["table1"])["02"][f"{n}/posegraph"]["seg_trans_pct"] for n in tables.CORRECTED]
+    assert np.allclose(heights, want)
+    diamonds = ax.lines[0].get_ydata()
+    assert abs(diamonds[tables.CORRECTED.index("pose")] - 39.9) < 0.1 and np.isnan(diamonds[0])
+    assert len(fig.axes) == 4

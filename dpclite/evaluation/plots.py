@@ -5,6 +5,8 @@
   against the corrected estimates;
 - :func:`topdown_figure`: figure 6: the x-z projection (top-down: x right, z forward in the
   first camera frame) of the ground truth, the S-VO and the corrected estimates;
+- :func:`removed_figure`: the share of the S-VO's segment errors each fused correction removed,
+  per table, beside the paper's DPC-Net (chapter 9);
 - :func:`ablation_figure` and :func:`worst_frames_figure` (chapter 6): the S-VO's errors per
   effect of the synthetic world, against the range of real KITTI, and the frames where it
   errs most.
@@ -133,6 +135,46 @@ def worst_frames_figure(rows: list[dict], title: str = "Where the S-VO errs most
                va="center", fontsize=9)
     fig.suptitle(title)
     fig.tight_layout()
+    return fig
+
+
+def _finite_mean(values) -> float:
+    """The mean of the finite values (NaN when there is none: a test sequence too short for a segment)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
+
+
+def removed_figure(tables_doc: dict, title: str = "Share of the S-VO's segment error removed"):
+    """Bars: per table of ``tables.json`` (``tables_doc``) and segment error (translation, rotation),
+    the share each fused correction removed (mean over the test sequences, eq. 32; negative: worse);
+    open diamonds: the paper's mean share over KITTI 00, 02, 05 for the same kind of row."""
+    import matplotlib.pyplot as plt
+
+    from dpclite.evaluation import tables as tab
+
+    keys = [k for k in ("table1", "table2") if k in tables_doc]
+    names = [n for n in tab.CORRECTED]
+    fig, axes = plt.subplots(len(keys), 2, figsize=(11, 3.4 * len(keys)), squeeze=False)
+    for row, key in zip(axes, keys):
+        table = tables_doc[key]
+        got = tab.removed(table)
+        paper = tab.paper_removed(key)
+        for ax, col, label in zip(row, ("seg_trans_pct", "seg_rot_millideg_per_m"), ("translation", "rotation")):
+            mean = [_finite_mean([got[s].get(f"{n}/posegraph", {}).get(col, np.nan) for s in got]) for n in names]
+            x = np.arange(len(names))
+            ax.bar(x, mean, color=["C7", "C7", "C0", "C1", "C2", "C3"][: len(names)])
+            ref = [paper.get(tab.ROWS[n][2] or "", {}).get("mean", {}).get(col, np.nan) for n in names]
+            ax.plot(x, ref, "D", mfc="none", mec="k", ms=8, label="paper (KITTI 00/02/05, mean)")
+            ax.axhline(0, color="k", lw=0.8)
+            ax.set_xticks(x, [{"constant": "blind\nconstant", "linear": "blind\nlinear", "truth": "ground\ntruth"}.get(
+                n, f"DPC-Net\n{n}") for n in names])
+            ax.set_ylabel("removed (%)")
+            ax.set_title(f"{table['title'].replace(' (this run)', '')}: segment error, {label}")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.legend(handles, labels, loc="upper right", fontsize=8)
     return fig
 
 

@@ -202,3 +202,79 @@ def table_markdown(table_key: str, table: dict) -> str:
            "## The same corrections unfused (replacement scheme: each window's end replaced, eq. 4)", "",
            *_markdown_rows(table_key, table, "none", False), ""]
     return "\n".join(out)
+
+
+# --------------------------------------------------------------------------- shares of the error removed
+REDUCED = ("m_ate_trans_m", "seg_trans_pct", "seg_rot_millideg_per_m")  # the columns the paper's claims use
+
+
+def removed_pct(before: float | None, after: float | None) -> float:
+    """The share of an error that a correction removed, in %: ``100 (1 - after / before)``
+    (negative when it made the error worse; NaN where either is undefined)."""
+    if before is None or after is None or not (math.isfinite(before) and math.isfinite(after)) or before == 0:
+        return math.nan
+    return 100.0 * (1.0 - after / before)
+
+
+def paper_removed(table_key: str) -> dict:
+    """The paper's shares of the S-VO's error removed (:data:`PAPER`): ``{row: {seq or "mean": {column: %}}}``
+    for every row beside the S-VO's; "mean" is the mean over 00, 02 and 05 (Table I, pose: 40 % / 44 %
+    of the segment errors; Table II, pose: 50 % / 35 %)."""
+    out: dict = {}
+    for seq, (_, rows) in PAPER[table_key].items():
+        svo = dict(zip(COLUMNS, rows["S-VO"]))
+        for name, values in rows.items():
+            if name != "S-VO":
+                out.setdefault(name, {})[seq] = {k: removed_pct(svo[k], v) for k, v in zip(COLUMNS, values)}
+    for per_seq in out.values():
+        per_seq["mean"] = {k: sum(per_seq[s][k] for s in PAPER_SEQUENCES) / len(PAPER_SEQUENCES) for k in COLUMNS}
+    return out
+
+
+def removed(table: dict) -> dict:
+    """Shares of the S-VO's error removed by every row of a table of ``tables.json``:
+    ``{seq_id: {row_key: {column: %}}}`` for the columns of :data:`COLUMNS`, each against the
+    sequence's ``svo`` row (a row without a number gives NaN)."""
+    out = {}
+    for seq_id, seq in table["sequences"].items():
+        base = seq["rows"]["svo"]
+        out[seq_id] = {key: {k: removed_pct(base.get(k), row.get(k)) for k in COLUMNS}
+                       for key, row in seq["rows"].items() if key != "svo"}
+    return out
+
+
+def _pct(value: float) -> str:
+    return "—" if not math.isfinite(value) else f"{value:+.0f}"
+
+
+def removed_markdown(tables: dict) -> str:
+    """``removed.md``: per table and test sequence, the share of the S-VO's m-ATE and mean segment
+    errors that each fused correction removed, beside the paper's for the same kind of row."""
+    lines = ["# Share of the S-VO's error removed (this run)", "",
+             "100 (1 - corrected / S-VO), in %, from `tables.json`; negative: the correction made it worse. "
+             "Corrections fused by the pose graph (eqs. 21-25); the unfused ones in the last columns. *Paper*: "
+             "the paper's shares for the same kind of row, the mean over KITTI 00, 02 and 05 (real KITTI, "
+             "not the same data).", ""]
+    for key, table in tables.items():
+        ref = paper_removed(key)
+        lines += [f"## {table['title']}", "",
+                  "| Sequence | Correction | m-ATE trans. | Seg. trans. | Seg. rot. | unfused: Seg. trans. | "
+                  "unfused: Seg. rot. | Paper: Seg. trans. | Paper: Seg. rot. |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for seq_id, rows in removed(table).items():
+            label = table["sequences"][seq_id]["label"]
+            for name in CORRECTED:
+                fused, unfused = rows.get(f"{name}/posegraph"), rows.get(f"{name}/none")
+                if fused is None:
+                    continue
+                _, corr, paper_row = ROWS[name]
+                p = ref.get(paper_row, {}).get("mean") if paper_row else None
+                cells = [label, f"{ROWS[name][0].replace('S-VO + ', '')}: {corr}",
+                         *(_pct(fused[k]) for k in REDUCED),
+                         *(_pct(unfused[k]) if unfused else "—" for k in REDUCED[1:]),
+                         *((_pct(p[k]) for k in REDUCED[1:]) if p else ("", ""))]
+                lines.append("| " + " | ".join(cells) + " |")
+                label = ""
+        lines.append("")
+    return "\n".join(lines)
+
