@@ -83,7 +83,7 @@ def network_preset(scale: str | None = None) -> str:
 
 
 def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str = "colour",
-                 epochs: int | None = None, seed: int = 0, scale: str | None = None):
+                 epochs: int | None = None, seed: int = 0, scale: str | None = None, augment: str = "none"):
     """The :class:`dpclite.learning.train.TrainConfig` of a corrector in experiment ``exp``
     (``plain`` or ``distorted``: its dp of :data:`DP`) at the current scale (``DPCLITE_SCALE``)."""
     from dpclite.learning.train import TrainConfig
@@ -94,7 +94,8 @@ def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str 
     scale = scale or current_scale()
     dps, test_dp = DP[exp]
     return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=network_preset(scale),
-                       epochs=EPOCHS[scale] if epochs is None else int(epochs), camera=camera, seed=seed)
+                       epochs=EPOCHS[scale] if epochs is None else int(epochs), camera=camera, seed=seed,
+                       augment=augment)
 
 
 def models_dir() -> Path:

@@ -227,3 +227,34 @@ def test_train_and_correct_from_the_command_line(tiny_world, tmp_path, capsys, m
         assert main(argv) == 2, argv
         last = capsys.readouterr().err.strip().splitlines()[-1]  # progress lines may come first
         assert last.startswith("dpclite ") and "error" in last and needle in last, last
+
+
+def test_mirror_augmentation_is_the_mirrored_worlds_sample(rng):
+    from dpclite.learning.dataset import MIRROR_T, CorrectionDataset, Normalisation
+
+    d = _fake_data(rng, "00", m=30)
+    d.vo[:] = se3_exp(rng.normal(0, 0.02, (30, 6))) @ d.vo  # a VO error in every direction, rotation included
+    samples = d.samples((3, 4), "all")
+    norm = Normalisation.fit([d.frames], samples, mono=False)
+    ds = CorrectionDataset(samples, {"00": d.frames}, norm, mirror=True)
+    n = len(samples)
+    assert len(ds) == 2 * n and len(CorrectionDataset(samples, {"00": d.frames}, norm)) == n
+    # the mirrored world's own samples: its poses S P S, built by the same code as any other
+    mirrored = SequenceData("00", MIRROR_T @ d.gt @ MIRROR_T, MIRROR_T @ d.vo @ MIRROR_T, d.frames).samples((3, 4), "all")
+    for k in (0, 7, n - 1):
+        x, _, xi_hat, T, _ = ds[n + k]
+        assert np.allclose(xi_hat.numpy(), mirrored.xi_vo[k], atol=1e-6)  # MIRROR_XI agrees with se3_log
+        assert np.allclose(T.numpy(), mirrored.T_target[k], atol=1e-6)
+        assert not np.allclose(mirrored.xi_vo[k], samples.xi_vo[k], atol=1e-4)  # the mirror changed something
+        # images: the mirrored left camera is the right one, flipped left to right
+        x0 = ds[k][0]
+        c = d.frames.shape[-1]
+        assert torch.equal(x[:, :c], torch.flip(x0[:, c:], dims=[-1]))
+        assert torch.equal(x[:, c:], torch.flip(x0[:, :c], dims=[-1]))
+    mono = CorrectionDataset(samples, {"00": d.frames}, norm, mono=True, mirror=True)
+    assert torch.equal(mono[n][0], torch.flip(ds[0][0][:, 3:], dims=[-1]))
+
+
+def test_an_unknown_augmentation_is_refused(rng):
+    with pytest.raises(ValueError, match="--augment"):
+        train_network([_fake_data(rng, "00")], [_fake_data(rng, "01")], _config(augment="rotate"), progress=lambda m: None)

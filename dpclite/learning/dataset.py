@@ -89,10 +89,24 @@ class Normalisation:
                                for k in ("image_mean", "image_std", "xi_mean", "xi_std")))
 
 
-def image_quad(frames: np.ndarray, start: int, dp: int, mono: bool, norm: Normalisation) -> torch.Tensor:
+# Mirror augmentation. Mirroring the world in the camera's x (right) axis, S = diag(-1, 1, 1), maps a
+# rectified stereo rig onto one: the right camera becomes the left one, and each image is flipped left to
+# right (exactly so when the principal point is the image centre; KITTI's lies within 2 % of the width of
+# it). A motion T becomes S T S, so a target T* = T That^-1 (eq. 1) becomes S T* S, and xi = [rho; phi]
+# becomes [S rho; det(S) S phi] = MIRROR_XI * xi.
+MIRROR_T = np.diag([-1.0, 1.0, 1.0, 1.0])
+MIRROR_XI = np.array([-1.0, 1.0, 1.0, 1.0, -1.0, -1.0])
+AUGMENTATIONS = ("none", "mirror")
+
+
+def image_quad(frames: np.ndarray, start: int, dp: int, mono: bool, norm: Normalisation,
+               mirrored: bool = False) -> torch.Tensor:
     """``[2, C', H, W]`` float32: the (stereo or left) images at ``start`` and ``start + dp``, normalised,
-    each time step's images stacked on channels (C' = 2C stereo, C mono)."""
+    each time step's images stacked on channels (C' = 2C stereo, C mono). ``mirrored``: the images the
+    mirrored rig sees (cameras swapped, each flipped left to right; see :data:`MIRROR_XI`)."""
     quad = frames[[start, start + dp]]  # [2, 2, H, W, C]
+    if mirrored:
+        quad = quad[:, ::-1, :, ::-1]
     if mono:
         quad = quad[:, :1]
     x = (quad.astype(np.float32) - norm.image_mean.astype(np.float32)) / norm.image_std.astype(np.float32)
@@ -102,22 +116,28 @@ def image_quad(frames: np.ndarray, start: int, dp: int, mono: bool, norm: Normal
 
 class CorrectionDataset(Dataset):
     """Samples of one or several sequences: ``(images [2, C', H, W], xi_hat normalised [6], xi_hat [6],
-    T* [4, 4], index)``."""
+    T* [4, 4], index)``. With ``mirror``, twice as many: sample ``n + k`` is sample ``k`` seen by the
+    mirrored rig (:data:`MIRROR_XI`): its images, its VO estimate and its target mirrored."""
 
     def __init__(self, samples: CorrectionSamples, frames: dict[str, np.ndarray], norm: Normalisation,
-                 mono: bool = False):
+                 mono: bool = False, mirror: bool = False):
         missing = sorted(set(samples.seq) - set(frames))
         if missing:
             raise ValueError(f"no frames for sequence(s) {missing}")
-        self.samples, self.frames, self.norm, self.mono = samples, frames, norm, mono
-        self.xi_hat_norm = torch.from_numpy(((samples.xi_vo - norm.xi_mean) / norm.xi_std).astype(np.float32))
-        self.xi_hat = torch.from_numpy(samples.xi_vo.astype(np.float32))
-        self.T_target = torch.from_numpy(samples.T_target.astype(np.float32))
+        self.samples, self.frames, self.norm, self.mono, self.mirror = samples, frames, norm, mono, mirror
+        xi_vo, T_target = samples.xi_vo, samples.T_target
+        if mirror:
+            xi_vo = np.concatenate([xi_vo, xi_vo * MIRROR_XI])
+            T_target = np.concatenate([T_target, MIRROR_T @ T_target @ MIRROR_T])
+        self.xi_hat_norm = torch.from_numpy(((xi_vo - norm.xi_mean) / norm.xi_std).astype(np.float32))
+        self.xi_hat = torch.from_numpy(xi_vo.astype(np.float32))
+        self.T_target = torch.from_numpy(T_target.astype(np.float32))
 
     def __len__(self) -> int:
-        return len(self.samples)
+        return len(self.samples) * (2 if self.mirror else 1)
 
     def __getitem__(self, k: int):
-        s = self.samples
-        x = image_quad(self.frames[s.seq[k]], int(s.start[k]), int(s.dp[k]), self.mono, self.norm)
+        s, n = self.samples, len(self.samples)
+        j = k % n
+        x = image_quad(self.frames[s.seq[j]], int(s.start[j]), int(s.dp[j]), self.mono, self.norm, mirrored=k >= n)
         return x, self.xi_hat_norm[k], self.xi_hat[k], self.T_target[k], k

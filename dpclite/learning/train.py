@@ -53,6 +53,7 @@ class TrainConfig:
     seed: int = 0
     weight_decay: float = 0.0
     max_samples_per_epoch: int | None = None
+    augment: str = "none"              # none | mirror (each training sample also seen by the mirrored rig)
     extra: dict = field(default_factory=dict)
 
     def resolved_val_dp(self) -> int:
@@ -177,12 +178,14 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
 
     from dpclite.learning.baselines import LinearCorrector
     from dpclite.learning.corrector import LOSSES, NetworkCorrector, loss_value, target_precision, target_scale
-    from dpclite.learning.dataset import CorrectionDataset, Normalisation
+    from dpclite.learning.dataset import AUGMENTATIONS, CorrectionDataset, Normalisation
     from dpclite.learning.dpcnet import DPCNet
     from dpclite.learning.targets import CorrectionSamples
 
     if config.loss not in LOSSES:
         raise ValueError(f"--loss must be one of {sorted(LOSSES)}, got {config.loss!r}")
+    if config.augment not in AUGMENTATIONS:
+        raise ValueError(f"--augment must be one of {', '.join(AUGMENTATIONS)}, got {config.augment!r}")
     target = LOSSES[config.loss]
     mono = target != "pose"  # the paper's rotation and yaw variants see the left images only
     torch.manual_seed(config.seed)
@@ -228,7 +231,7 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
         rng = np.random.default_rng()
         rng.bit_generator.state = last["numpy_rng"]
         history, start_epoch, best = last["history"], last["epoch"], last.get("best")
-    train_set = CorrectionDataset(train, frames, norm, mono)
+    train_set = CorrectionDataset(train, frames, norm, mono, mirror=config.augment == "mirror")
     val_set = CorrectionDataset(val, frames, norm, mono)
     val_loader = DataLoader(val_set, batch_size=config.resolved_batch_size(), shuffle=False, num_workers=0)
 
@@ -329,6 +332,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", default=None, help="network input HxW (default: the preset's, 32x96 or 120x400)")
     parser.add_argument("--camera", default="colour", choices=["gray", "colour"], help="images the network sees")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--augment", default="none", choices=["none", "mirror"],
+                        help="mirror: also train on every sample seen by the mirrored rig (cameras swapped, images "
+                             "flipped, motion and target mirrored); doubles an epoch")
     parser.add_argument("--resume", action="store_true", help="continue the interrupted run of --out")
     parser.add_argument("--out", required=True, type=Path, metavar="MODEL.pt")
 
@@ -343,7 +349,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--dp values must be >= 1, got {args.dp}")
     epochs = args.epochs or (30 if paths.is_full_scale() else 8)
     config = TrainConfig(model=args.model, loss=args.loss, dps=tuple(args.dp), val_dp=args.val_dp, preset=args.preset,
-                         epochs=epochs, batch_size=args.batch_size, lr=args.lr, camera=args.camera, seed=args.seed,
+                         epochs=epochs, batch_size=args.batch_size, lr=args.lr, camera=args.camera, seed=args.seed, augment=args.augment,
                          size=None if args.size is None else parse_hw(args.size))
     t0 = time.perf_counter()
     payload = train_from_data(args.data, args.train, [args.val], config, out=args.out, resume=args.resume,
