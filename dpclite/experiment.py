@@ -83,9 +83,11 @@ def network_preset(scale: str | None = None) -> str:
 
 
 def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str = "colour",
-                 epochs: int | None = None, seed: int = 0, scale: str | None = None, augment: str = "none"):
+                 epochs: int | None = None, seed: int = 0, scale: str | None = None, augment: str = "none",
+                 max_samples: int | None = None):
     """The :class:`dpclite.learning.train.TrainConfig` of a corrector in experiment ``exp``
-    (``plain`` or ``distorted``: its dp of :data:`DP`) at the current scale (``DPCLITE_SCALE``)."""
+    (``plain`` or ``distorted``: its dp of :data:`DP`) at the current scale (``DPCLITE_SCALE``).
+    ``max_samples``: at most this many training windows an epoch (a fresh random draw each epoch)."""
     from dpclite.learning.train import TrainConfig
     from dpclite.paths import scale as current_scale
 
@@ -95,7 +97,7 @@ def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str 
     dps, test_dp = DP[exp]
     return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=network_preset(scale),
                        epochs=EPOCHS[scale] if epochs is None else int(epochs), camera=camera, seed=seed,
-                       augment=augment)
+                       augment=augment, max_samples_per_epoch=max_samples)
 
 
 def models_dir() -> Path:

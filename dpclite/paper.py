@@ -94,7 +94,7 @@ def _camera(root: Path, wanted: str, log: Stages) -> str:
 def _config(name: str, exp: str, args, camera: str):
     model, loss = CORRECTORS[name]
     return experiment.train_config(model, loss, exp, camera=camera, epochs=args.epochs, seed=args.seed,
-                                   scale=args.scale)
+                                   scale=args.scale, augment=args.augment, max_samples=args.max_samples)
 
 
 def _corrector(name: str, config, root: Path, fold, log: Stages):
@@ -271,6 +271,10 @@ def machine_description() -> str:
 def command(args) -> str:
     parts = ["python", "-m", "dpclite", "paper", "--scale", args.scale, "--out", str(args.out),
              "--epochs", str(args.epochs), "--camera", args.camera, "--sigma-v", args.sigma_v, "--seed", str(args.seed)]
+    if args.augment != "none":
+        parts += ["--augment", args.augment]
+    if args.max_samples is not None:
+        parts += ["--max-samples", str(args.max_samples)]
     if args.kitti is not None:
         parts += ["--kitti", str(args.kitti)]
     env = " ".join(f"{k}={shlex.quote(os.environ[k])}" for k in ("DPCLITE_DATA",) if os.environ.get(k))
@@ -315,6 +319,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "sequences (default, as python -m dpclite correct) or the VO's own, which count pixel "
                              "noise only and make the pose graph ignore even perfect corrections on distorted images")
     parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument("--augment", default="none", choices=["none", "mirror"],
+                        help="networks' training augmentation (as python -m dpclite train; default none, the paper's)")
+    parser.add_argument("--max-samples", type=int, default=None, metavar="N",
+                        help="at most N training windows per epoch (a fresh random draw each epoch; default all)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -324,6 +332,8 @@ def main(args: argparse.Namespace) -> int:
         args.epochs = experiment.EPOCHS[args.scale]
     if args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    if args.max_samples is not None and args.max_samples < 1:
+        raise ValueError(f"--max-samples must be >= 1, got {args.max_samples}")
     if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
         args.kitti = paths.kitti_root()
     args.preset = experiment.network_preset(args.scale)

@@ -14,6 +14,9 @@ def test_train_config_follows_the_scale_and_the_experiments_dp():
     full = experiment.train_config("dpcnet", exp="plain", scale="full")
     assert (full.dps, full.val_dp, full.preset, full.epochs) == ((3, 4, 5), 4, "paper", 30)
     assert experiment.train_config("linear", epochs=2, scale="small").epochs == 2
+    capped = experiment.train_config("dpcnet", scale="small", augment="mirror", max_samples=500)
+    assert (capped.augment, capped.max_samples_per_epoch) == ("mirror", 500)
+    assert (small.augment, small.max_samples_per_epoch) == ("none", None)
     with pytest.raises(ValueError, match="experiment"):
         experiment.train_config("dpcnet", exp="undistorted")
 

@@ -258,3 +258,12 @@ def test_mirror_augmentation_is_the_mirrored_worlds_sample(rng):
 def test_an_unknown_augmentation_is_refused(rng):
     with pytest.raises(ValueError, match="--augment"):
         train_network([_fake_data(rng, "00")], [_fake_data(rng, "01")], _config(augment="rotate"), progress=lambda m: None)
+
+
+def test_max_samples_caps_every_epoch(rng):
+    torch.set_num_threads(2)
+    payload = train_network([_fake_data(rng, "00")], [_fake_data(rng, "01")],
+                            _config(epochs=2, max_samples_per_epoch=20), progress=lambda m: None)
+    for h in payload["history"][1:]:
+        assert round(h["samples_per_s"] * h["seconds"]) == 20  # of 168 windows (60 frames: 57 + 56 + 55 at dp 3, 4, 5)
+    assert payload["n_train"] == 168

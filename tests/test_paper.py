@@ -111,6 +111,7 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys):
     (tmp_path / "file").write_text("x")
     for argv, needle in ((["--kitti", str(tmp_path / "nowhere")], "nowhere"),
                          (["--kitti", str(tmp_path), "--epochs", "0"], "--epochs"),
+                         (["--kitti", str(tmp_path), "--max-samples", "0"], "--max-samples"),
                          (["--kitti", str(tmp_path), "--out", str(tmp_path / "file")], "file")):  # last --out wins
         assert main(["paper", "--out", str(tmp_path / "results"), *argv]) == 2, argv
         last = capsys.readouterr().err.strip().splitlines()[-1]

@@ -335,6 +335,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--augment", default="none", choices=["none", "mirror"],
                         help="mirror: also train on every sample seen by the mirrored rig (cameras swapped, images "
                              "flipped, motion and target mirrored); doubles an epoch")
+    parser.add_argument("--max-samples", type=int, default=None, metavar="N",
+                        help="at most N training windows per epoch (a fresh random draw each epoch; default all)")
     parser.add_argument("--resume", action="store_true", help="continue the interrupted run of --out")
     parser.add_argument("--out", required=True, type=Path, metavar="MODEL.pt")
 
@@ -345,11 +347,14 @@ def main(args: argparse.Namespace) -> int:
 
     if args.epochs is not None and args.epochs < 1:
         raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
+    if args.max_samples is not None and args.max_samples < 1:
+        raise ValueError(f"--max-samples must be >= 1, got {args.max_samples}")
     if any(dp < 1 for dp in args.dp):
         raise ValueError(f"--dp values must be >= 1, got {args.dp}")
     epochs = args.epochs or (30 if paths.is_full_scale() else 8)
     config = TrainConfig(model=args.model, loss=args.loss, dps=tuple(args.dp), val_dp=args.val_dp, preset=args.preset,
                          epochs=epochs, batch_size=args.batch_size, lr=args.lr, camera=args.camera, seed=args.seed, augment=args.augment,
+                         max_samples_per_epoch=args.max_samples,
                          size=None if args.size is None else parse_hw(args.size))
     t0 = time.perf_counter()
     payload = train_from_data(args.data, args.train, [args.val], config, out=args.out, resume=args.resume,
