@@ -120,28 +120,38 @@ def corrector_path(root: Path, fold: Fold, config) -> Path:
     return models_dir() / f"{config.model}-{config.loss}-{config.camera}-{key[:16]}.pt"
 
 
+def corrector_state(path: Path) -> str:
+    """What the model cache holds at ``path`` (:func:`corrector_path`): ``final`` (trained; training
+    removes its ``.pt.last`` once the model is final), ``interrupted`` (a resumable ``.pt.last`` is
+    there) or ``absent`` (nothing usable: train afresh)."""
+    from dpclite.learning.train import load_checkpoint
+
+    last = Path(str(path) + ".last")
+    if last.is_file():
+        try:
+            return "interrupted" if "last_state" in load_checkpoint(last) else "absent"
+        except (ValueError, OSError):  # a damaged file from a killed run
+            return "absent"
+    return "final" if Path(path).is_file() else "absent"
+
+
 def trained_corrector(root: Path, fold: Fold, config, progress=print) -> Path:
     """The checkpoint of ``config`` (a :class:`dpclite.learning.train.TrainConfig`) trained on ``fold``
     of ``root``: read from ``data/models/`` when a model of the same configuration was trained on
     data of the same content (:mod:`dpclite.cache`), trained and stored otherwise. A run that was
     interrupted (its ``.pt.last`` is there) is resumed from its last epoch."""
-    from dpclite.learning.train import load_checkpoint, save_checkpoint, train_from_data
+    from dpclite.learning.train import save_checkpoint, train_from_data
 
     path = corrector_path(root, fold, config)
-    last = Path(str(path) + ".last")  # training writes it every epoch; it is removed once the model is final
-    if path.is_file() and not last.is_file():
+    state = corrector_state(path)
+    if state == "final":
         return path
-    resume = False
-    if last.is_file() and config.model not in ("constant", "linear"):
-        try:
-            resume = "last_state" in load_checkpoint(last)
-        except (ValueError, OSError):  # a damaged file from a killed run: train afresh
-            resume = False
+    resume = state == "interrupted"  # only networks write a .last: the blind correctors fit in a second
     t0 = time.perf_counter()
     progress(f"{'resuming' if resume else 'training'} {config.model} ({config.loss}) on {', '.join(fold.train)} "
              f"(validation {fold.val}) of {root}")
     payload = train_from_data(root, fold.train, [fold.val], config, out=path, resume=resume, progress=progress)
     save_checkpoint(path, payload)
-    last.unlink(missing_ok=True)
+    Path(str(path) + ".last").unlink(missing_ok=True)
     progress(f"trained {config.model} ({config.loss}) in {time.perf_counter() - t0:.0f} s -> {path}")
     return path

@@ -102,20 +102,19 @@ def _corrector(name: str, config, root: Path, fold, log: Stages):
     model of the same configuration was trained on data of the same content, resumed when one was
     interrupted, trained (or, for the blind ones, fitted in a second) otherwise."""
     from dpclite.learning.correct import load_corrector
-    from dpclite.learning.train import load_checkpoint
 
     path = experiment.corrector_path(root, fold, config)
-    last = Path(str(path) + ".last")
-    if path.is_file() and not last.is_file():
-        payload = log.run("train", f"{path}: {name} reused (same config and data)", lambda: load_checkpoint(path))
-        best = f" (best epoch {payload['best_epoch']} of {config.epochs})" if "best_epoch" in payload else ""
-        return load_corrector(path), f"reused{best}: {path}"
+    state = experiment.corrector_state(path)
     blind = config.model in ("constant", "linear")
-    done = "fitted" if blind else ("resumed" if last.is_file() else "trained")
-    quiet = lambda m: None  # noqa: E731  (the stage line says what happened)
-    what = f"{name} {done}" + ("" if blind else f" ({config.epochs} epochs)")
-    log.run("train", f"{path}: {what}", lambda: experiment.trained_corrector(root, fold, config, progress=quiet))
-    corrector = load_corrector(path)
+    if state == "final":
+        corrector = log.run("train", f"{path}: {name} reused (same config and data)", lambda: load_corrector(path))
+        done = "reused"
+    else:
+        done = "fitted" if blind else ("resumed" if state == "interrupted" else "trained")
+        quiet = lambda m: None  # noqa: E731  (the stage line says what happened)
+        what = f"{name} {done}" + ("" if blind else f" ({config.epochs} epochs)")
+        log.run("train", f"{path}: {what}", lambda: experiment.trained_corrector(root, fold, config, progress=quiet))
+        corrector = load_corrector(path)
     best = "" if blind else f" (best epoch {corrector.payload['best_epoch']} of {config.epochs})"
     return corrector, f"{done}{best}: {path}"
 
@@ -133,15 +132,15 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
     from dpclite.learning.dpcnet import PRESETS
     from dpclite.geometry.trajectory import trajectory_distances
 
-    dps, test_dp = experiment.DP[exp]
+    test_dp = experiment.DP[exp][1]
     camera = _camera(root, args.camera, log)
     size = PRESETS[args.preset].input_size
     out = {}
     for fold in experiment.folds(root):
         fold_name = "test-" + "-".join(fold.test)
-        ids = list(fold.train) + [fold.val] + list(fold.test)
-        data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(ids)} (cached)",
-                       lambda: {s: load_sequence(root, s, camera, size, progress=False) for s in ids})
+        # the test sequences only: training loads (and caches) its own sequences when a model is not cached
+        data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(fold.test)} (cached)",
+                       lambda: {s: load_sequence(root, s, camera, size, progress=False) for s in fold.test})
         models = {}
         for name in CORRECTORS:
             models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
@@ -208,12 +207,11 @@ def build_tables(scores: dict, results: dict, kitti: bool, epochs: int) -> dict:
     return tables
 
 
-def figures(results: dict, tables: dict, out: Path, log: Stages) -> list[Path]:
+def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     from dpclite.evaluation import plots
-    from dpclite.evaluation import tables as tab
     from dpclite.plotting import use_course_style
 
     use_course_style()
@@ -243,8 +241,7 @@ def figures(results: dict, tables: dict, out: Path, log: Stages) -> list[Path]:
             gt, est = pick("distorted", show, undistorted)
             written.append(plots.save(plots.error_figure(gt, est, "Figure 7: c-ATE and mean segment errors, "
                                                                   "distorted images"), out / "figure7.png"))
-        doc = json.loads(tab.tables_json(tables))
-        written.append(plots.save(plots.removed_figure(doc), out / "removed.png"))
+        written.append(plots.save(plots.removed_figure(tables_doc), out / "removed.png"))
         return written
 
     return log.run("figures", "figures 5-7 and the shares removed", draw)
@@ -355,14 +352,15 @@ def main(args: argparse.Namespace) -> int:
 
     tables = build_tables(scores, results, kitti, args.epochs)
 
+    doc = tab.tables_json(tables)
+
     def write_tables():
         for key, table in tables.items():
             (out / f"{key}.md").write_text(tab.table_markdown(key, table))
-        doc = tab.tables_json(tables)
         (out / "tables.json").write_text(doc)
         (out / "removed.md").write_text(tab.removed_markdown(json.loads(doc)))
     log.run("tables", f"{', '.join(tables)} into {out}", write_tables)
-    figures(results, tables, out, log)
+    figures(results, json.loads(doc), out, log)
     (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0))
     print(f"paper: wrote {out}/table1.md, table2.md, tables.json, removed.md, figure5-7.png, removed.png and README.md "
           f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
@@ -372,7 +370,7 @@ def main(args: argparse.Namespace) -> int:
 def run(out: Path | str = "results", **options) -> Path:
     """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
     command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
-    ``seed``); the output folder is returned."""
+    ``seed``, ``augment``, ``max_samples``); the output folder is returned."""
     parser = argparse.ArgumentParser(prog="dpclite paper")
     add_arguments(parser)
     args = parser.parse_args([])

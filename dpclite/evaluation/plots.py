@@ -154,17 +154,16 @@ def removed_figure(tables_doc: dict, title: str = "Share of the S-VO's segment e
     from dpclite.evaluation import tables as tab
 
     keys = [k for k in ("table1", "table2") if k in tables_doc]
-    names = [n for n in tab.CORRECTED]
+    names = list(tab.CORRECTED)
     fig, axes = plt.subplots(len(keys), 2, figsize=(11, 3.4 * len(keys)), squeeze=False)
     for row, key in zip(axes, keys):
         table = tables_doc[key]
         got = tab.removed(table)
-        paper = tab.paper_removed(key)
         for ax, col, label in zip(row, ("seg_trans_pct", "seg_rot_millideg_per_m"), ("translation", "rotation")):
             mean = [_finite_mean([got[s].get(f"{n}/posegraph", {}).get(col, np.nan) for s in got]) for n in names]
             x = np.arange(len(names))
             ax.bar(x, mean, color=["C7", "C7", "C0", "C1", "C2", "C3"][: len(names)])
-            ref = [paper.get(tab.ROWS[n][2] or "", {}).get("mean", {}).get(col, np.nan) for n in names]
+            ref = [(tab.paper_removed_mean(key, n) or {}).get(col, np.nan) for n in names]
             ax.plot(x, ref, "D", mfc="none", mec="k", ms=8, label="paper (KITTI 00/02/05, mean)")
             ax.axhline(0, color="k", lw=0.8)
             ax.set_xticks(x, [{"constant": "blind\nconstant", "linear": "blind\nlinear", "truth": "ground\ntruth"}.get(

@@ -231,6 +231,13 @@ def paper_removed(table_key: str) -> dict:
     return out
 
 
+def paper_removed_mean(table_key: str, row: str) -> dict | None:
+    """The paper's mean share removed (over 00, 02, 05; :func:`paper_removed`) for the same kind of row
+    as ``row`` (a key of :data:`ROWS`), per column; None where the paper has no such row."""
+    paper_row = ROWS[row][2]
+    return paper_removed(table_key).get(paper_row, {}).get("mean") if paper_row else None
+
+
 def removed(table: dict) -> dict:
     """Shares of the S-VO's error removed by every row of a table of ``tables.json``:
     ``{seq_id: {row_key: {column: %}}}`` for the columns of :data:`COLUMNS`, each against the
@@ -256,7 +263,6 @@ def removed_markdown(tables: dict) -> str:
              "the paper's shares for the same kind of row, the mean over KITTI 00, 02 and 05 (real KITTI, "
              "not the same data).", ""]
     for key, table in tables.items():
-        ref = paper_removed(key)
         lines += [f"## {table['title']}", "",
                   "| Sequence | Correction | m-ATE trans. | Seg. trans. | Seg. rot. | unfused: Seg. trans. | "
                   "unfused: Seg. rot. | Paper: Seg. trans. | Paper: Seg. rot. |",
@@ -267,9 +273,8 @@ def removed_markdown(tables: dict) -> str:
                 fused, unfused = rows.get(f"{name}/posegraph"), rows.get(f"{name}/none")
                 if fused is None:
                     continue
-                _, corr, paper_row = ROWS[name]
-                p = ref.get(paper_row, {}).get("mean") if paper_row else None
-                cells = [label, f"{ROWS[name][0].replace('S-VO + ', '')}: {corr}",
+                p = paper_removed_mean(key, name)
+                cells = [label, f"{ROWS[name][0].replace('S-VO + ', '')}: {ROWS[name][1]}",
                          *(_pct(fused[k]) for k in REDUCED),
                          *(_pct(unfused[k]) if unfused else "—" for k in REDUCED[1:]),
                          *((_pct(p[k]) for k in REDUCED[1:]) if p else ("", ""))]

@@ -353,8 +353,8 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--dp values must be >= 1, got {args.dp}")
     epochs = args.epochs or (30 if paths.is_full_scale() else 8)
     config = TrainConfig(model=args.model, loss=args.loss, dps=tuple(args.dp), val_dp=args.val_dp, preset=args.preset,
-                         epochs=epochs, batch_size=args.batch_size, lr=args.lr, camera=args.camera, seed=args.seed, augment=args.augment,
-                         max_samples_per_epoch=args.max_samples,
+                         epochs=epochs, batch_size=args.batch_size, lr=args.lr, camera=args.camera, seed=args.seed,
+                         augment=args.augment, max_samples_per_epoch=args.max_samples,
                          size=None if args.size is None else parse_hw(args.size))
     t0 = time.perf_counter()
     payload = train_from_data(args.data, args.train, [args.val], config, out=args.out, resume=args.resume,
