@@ -366,3 +366,16 @@ def test_module_exports_the_contract():
     for name in ("read_poses", "write_poses", "read_calib", "write_calib", "read_times", "write_times",
                  "Sequence", "list_sequences"):
         assert callable(getattr(kitti, name))
+
+
+# --------------------------------------------------------------------------- writing images
+
+@pytest.mark.parametrize("shape", [(37, 53), (37, 53, 3)])
+def test_write_png_is_lossless_and_names_a_failure(tmp_path, rng, shape):
+    """The fast encoding (Huffman only, sub filter) keeps every pixel; a failed write names the file."""
+    img = rng.integers(0, 256, shape, dtype=np.uint8)
+    img[:10] = 77  # flat rows too, where the filter and the Huffman coder behave differently
+    path = kitti.write_png(tmp_path / "a.png", img)
+    assert np.array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), img)
+    with pytest.raises(OSError, match="no-such-folder"):
+        kitti.write_png(tmp_path / "no-such-folder" / "b.png", img)

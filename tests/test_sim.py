@@ -9,7 +9,7 @@ import pytest
 from dpclite import kitti
 from dpclite.lie import so3_angle
 from dpclite.sim import (KITTI06_P, SimParams, apply_nuisances, build_world, exposure_gains, load_manifest,
-                         synthetic_dataset, true_projections, written_projections)
+                         render_setup, scale_params, synthetic_dataset, true_projections, written_projections)
 from dpclite.sim_render import MARKER_BACKGROUND, Camera, Scene, make_textures, render
 from dpclite.sim_world import add_markers
 from dpclite.vo import run_vo
@@ -93,6 +93,62 @@ def test_render_api_projects_marker_under_pitch_and_roll():
         cu, cv_, peak = marker_centroid(img, u, v, MARKER_SIGMA_M * P[0][0, 0] / x[2])
         assert peak > 200
         assert abs(cu - u) < 0.05 and abs(cv_ - v) < 0.05
+
+
+def test_coarse_culling_changes_no_pixel(monkeypatch):
+    """Rendering only the quads whose bounding sphere can reach the image gives the same bytes
+    as rendering every quad (poses along a drive of a kitti-preset world, both cameras)."""
+    import dpclite.datasets.sim_render as sim_render
+
+    params = scale_params("small", "kitti")
+    world = build_world(params, 1)
+    textures = make_textures(params.seed, extra=True)
+    cameras, T_cc0, *_ = render_setup(params)
+    every = lambda scene, *args: np.arange(len(scene))  # noqa: E731
+    kept = []
+    for i in range(0, len(world.drive.poses), 97):
+        scene = world.scene_at(i)
+        for k, cam in cameras.items():
+            T = T_cc0[k] @ np.linalg.inv(world.drive.poses[i])
+            kept.append(len(sim_render._may_be_drawn(scene, cam.K, T[:3, :3], T[:3, 3], cam.width, cam.height)))
+            img, iz = render(scene, textures, cam, T, return_depth=True)
+            with monkeypatch.context() as m:
+                m.setattr(sim_render, "_may_be_drawn", every)
+                img_all, iz_all = render(scene, textures, cam, T, return_depth=True)
+            assert np.array_equal(img, img_all) and np.array_equal(iz, iz_all), (i, k)
+    assert np.mean(kept) < 0.6 * len(world.scene)  # it does cull
+
+
+def test_quads_at_one_depth_are_drawn_in_scene_order():
+    """Ties in depth (the shared corner of a wall's pieces) are drawn in the scene's order, on
+    every CPU: a grid of 40 small quads at 40 depths, each there twice with different textures,
+    in a shuffled order, shows the first copy of each."""
+    P, (W, H) = true_projections("half")
+    cam = Camera(P[0][:, :3], W, H)
+    textures = make_textures(3)
+    rng = np.random.default_rng(0)
+    depth = rng.permutation(np.linspace(6.0, 30.0, 40))
+    col, row = np.arange(40) % 10, np.arange(40) // 10
+    # each quad spans the same angle at its depth, so the grid's cells do not overlap in the image
+    O = np.stack([(col - 5.0) * 0.1 * depth, (row - 2.0) * 0.1 * depth, depth], axis=1)
+    E1 = np.stack([0.08 * depth, 0 * depth, 0 * depth], axis=1)
+    E2 = np.stack([0 * depth, 0.08 * depth, 0 * depth], axis=1)
+    copies = np.concatenate([np.arange(40), np.arange(40)])  # quad j twice: copy 0 and copy 1
+    which = np.concatenate([np.zeros(40), np.ones(40)])
+    order = rng.permutation(80)
+    copies, which = copies[order], which[order]
+    origins = np.stack([which * 500.0 + 50.0, np.zeros(80)], axis=1)
+
+    def scene(idx):
+        n = len(idx)
+        return Scene(O[copies[idx]], E1[copies[idx]], E2[copies[idx]], np.tile([0.0, 0.0, -1.0], (n, 1)),
+                     np.full(n, 1), origins[idx])
+
+    first = np.array([np.nonzero(copies == j)[0][0] for j in range(40)])
+    img = render(scene(np.arange(80)), textures, cam, np.eye(4))
+    assert np.array_equal(img, render(scene(np.sort(first)), textures, cam, np.eye(4)))
+    second = np.setdiff1d(np.arange(80), first)
+    assert not np.array_equal(img, render(scene(second), textures, cam, np.eye(4)))
 
 
 @pytest.mark.slow

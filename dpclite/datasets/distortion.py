@@ -247,8 +247,7 @@ def distort_sequence(src_root: str | Path, seq_id, out_root: str | Path, kappa=K
             if img is None:
                 raise kitti.KittiFormatError(f"{src}: cannot be decoded as an image")
             out = folder / f"image_{cam}" / src.name
-            if not cv2.imwrite(str(out), model.apply(img), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-                raise OSError(f"{out}: could not write image")
+            kitti.write_png(out, model.apply(img))
         summary["frames"][cam] = n
         summary["crop"][cam] = [round(c, 4) for c in model.crop]
     return summary

@@ -109,6 +109,28 @@ def png_size(path: Path) -> tuple[int, int]:
 
 # --------------------------------------------------------------------------- poses
 
+def write_png(path: str | os.PathLike, img: np.ndarray, compression: int = 1) -> Path:
+    """Write ``img`` (uint8, HxW or HxWx3 in OpenCV's BGR order) as a lossless PNG; returns the path.
+
+    zlib ``compression`` level with Huffman-only coding after the "sub" row filter: on the
+    course's rendered frames this encodes about 2.5x faster, decodes about 1.5x faster and is
+    slightly smaller than OpenCV's default adaptive filters (``benchmarks/sim_bench.py``); the
+    pixels are the same. A failed write raises OSError naming the file.
+    """
+    import cv2
+
+    path = Path(path)
+    flags = [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_STRATEGY,
+             cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+    try:
+        ok = cv2.imwrite(str(path), img, flags)
+    except cv2.error as e:
+        raise OSError(f"{path}: could not write image ({str(e).strip().splitlines()[-1]})") from None
+    if not ok:
+        raise OSError(f"{path}: could not write image")
+    return path
+
+
 def read_poses(path: str | os.PathLike, tol: float = ROTATION_TOL) -> np.ndarray:
     """Read a KITTI pose file: ``[N, 4, 4]`` float64, entry i is ``T_0i``.
 

@@ -427,12 +427,10 @@ def generate_sequence(params: SimParams, index: int, root: Path, progress: bool 
         (folder / f"image_{k}").mkdir(parents=True, exist_ok=True)
     n = len(world.drive.poses)
     sensor = Sensor(params, index, n, (H, W), P_true[0])
-    flags = [cv2.IMWRITE_PNG_COMPRESSION, int(params.png_compression)]
     t0 = time.perf_counter()
 
     def write(path: Path, img: np.ndarray) -> None:
-        if not cv2.imwrite(str(path), img, flags):
-            raise OSError(f"{path}: could not write image")
+        kitti.write_png(path, img, params.png_compression)
 
     # PNG encoding runs in a writer thread (OpenCV releases the GIL) while the next frame renders
     with ThreadPoolExecutor(max_workers=1) as pool:

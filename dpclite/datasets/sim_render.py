@@ -282,9 +282,27 @@ class Scene:
     normal: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     material: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     tex_origin: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    _bounds: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.O)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding spheres: centres [N, 3] and radii [N] (half the longer diagonal, plus a
+        margin that no rounding can cross). Computed once per scene (the geometry never changes
+        after construction) for the renderer's coarse culling."""
+        if self._bounds is None:
+            centre = self.O + 0.5 * (self.E1 + self.E2)
+            radius = 0.5 * np.maximum(np.linalg.norm(self.E1 + self.E2, axis=1), np.linalg.norm(self.E1 - self.E2, axis=1))
+            self._bounds = (centre, radius * (1 + 1e-6) + 1e-6)
+        return self._bounds
+
+    def subset(self, idx: np.ndarray) -> "Scene":
+        """The quads ``idx`` (in that order)."""
+        out = Scene(self.O[idx], self.E1[idx], self.E2[idx], self.normal[idx], self.material[idx], self.tex_origin[idx])
+        if self._bounds is not None:
+            out._bounds = (self._bounds[0][idx], self._bounds[1][idx])
+        return out
 
     @property
     def corners(self) -> np.ndarray:
@@ -293,8 +311,11 @@ class Scene:
 
     @staticmethod
     def concat(scenes: list["Scene"]) -> "Scene":
-        return Scene(*(np.concatenate([getattr(s, k) for s in scenes]) for k in
-                       ("O", "E1", "E2", "normal", "material", "tex_origin")))
+        out = Scene(*(np.concatenate([getattr(s, k) for s in scenes]) for k in
+                      ("O", "E1", "E2", "normal", "material", "tex_origin")))
+        if all(s._bounds is not None for s in scenes):  # (a static scene's, computed once, plus the vehicles')
+            out._bounds = tuple(np.concatenate([s._bounds[j] for s in scenes]) for j in range(2))
+        return out
 
 
 class QuadBuilder:
@@ -399,6 +420,23 @@ def _clip_near(poly: np.ndarray, near: float) -> np.ndarray:
     return np.array(out) if out else np.zeros((0, 3))
 
 
+def _may_be_drawn(scene: Scene, K: np.ndarray, R: np.ndarray, t: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Indices of the quads whose bounding sphere is not wholly behind the near plane, beyond
+    FAR, or beyond a side of the image (one pixel of margin): the exact culling in
+    :func:`render` drops the others or draws none of their pixels, so rendering only these
+    gives the same image, faster (one point per quad instead of four)."""
+    centre, radius = scene.bounds()
+    c = centre @ R.T + t
+    x, y, z = c[:, 0], c[:, 1], c[:, 2]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    keep = (z + radius >= NEAR) & (z - radius <= FAR)
+    # each side: the plane through the camera centre and the image line one pixel outside it,
+    # inward normal n; the sphere is wholly outside where n . c < -r |n|
+    for nx, ny, nz in ((fx, 0.0, cx + 1), (-fx, 0.0, width - cx), (0.0, fy, cy + 1), (0.0, -fy, height - cy)):
+        keep &= nx * x + ny * y + nz * z >= -radius * np.sqrt(nx * nx + ny * ny + nz * nz)
+    return np.nonzero(keep)[0]
+
+
 def _ground_distance(T_cam_G: np.ndarray) -> float:
     """``n_c . t``: the signed distance term of the ground plane y = 0 in camera coordinates
     (the plane is ``n_c . X = d`` with ``n_c`` its "up" normal, -y of G, seen from the camera)."""
@@ -471,6 +509,8 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
 
     # --- quads: vectorised culling, then one warp per visible quad
     if len(scene):
+        scene = scene.subset(_may_be_drawn(scene, K, R, t, W, H))
+    if len(scene):
         corners = scene.corners  # [N, 4, 3] world
         Xc = corners @ R.T + t  # [N, 4, 3]
         C = -R.T @ t  # camera centre in G
@@ -483,8 +523,10 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
         all_front = (z > NEAR).all(axis=1)
         outside = all_front & ((pu.max(1) < -1) | (pu.min(1) > W) | (pv.max(1) < -1) | (pv.min(1) > H))
         visible = np.nonzero(facing & in_front & ~outside)[0]
-        # nearest first, so that hidden quads are skipped by the occlusion test below
-        visible = visible[np.argsort(z[visible].min(axis=1))]
+        # nearest first, so that hidden quads are skipped by the occlusion test below; a stable sort, so
+        # that quads at the same depth (the shared corner of a wall's pieces) keep the scene's order on
+        # every CPU (numpy's default sort orders ties by the instruction set it runs on)
+        visible = visible[np.argsort(z[visible].min(axis=1), kind="stable")]
         # batched per-quad quantities: texture homographies, inverse-depth planes, mip levels
         Oc, RE1, RE2 = Xc[visible, 0], scene.E1[visible] @ R.T, scene.E2[visible] @ R.T
         H_ab = K @ np.stack([RE1, RE2, Oc], axis=2)  # [n, 3, 3]: (a, b, 1) -> pixel
@@ -513,11 +555,16 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
         by0 = np.clip(np.floor(pv[visible].min(1)), 0, H).astype(int).tolist()
         by1 = np.clip(np.ceil(pv[visible].max(1)) + 1, 0, H).astype(int).tolist()
         L_list, mat_list, iz_list = L.tolist(), mat.tolist(), iz_max.tolist()
-        pts16 = np.round(np.stack([pu[visible], pv[visible]], axis=-1) * 16).astype(np.int32)  # [n, 4, 2]
+        # corners (1/16 px) and homographies relative to each bounding box's corner, for all at once
+        corner16 = 16 * np.stack([bx0, by0], axis=1).astype(np.int32)
+        pts16 = np.round(np.stack([pu[visible], pv[visible]], axis=-1) * 16).astype(np.int32) - corner16[:, None]
+        H_box = H_all.copy()
+        H_box[:, 0] -= np.asarray(bx0)[:, None] * H_box[:, 2]
+        H_box[:, 1] -= np.asarray(by0)[:, None] * H_box[:, 2]
         for k, i in enumerate(visible.tolist()):
             if front_v[k]:
                 x0, x1, y0, y1 = bx0[k], bx1[k], by0[k], by1[k]
-                pts = pts16[k] - np.array([x0 * 16, y0 * 16], np.int32)
+                pts, Hm = pts16[k], H_box[k]
             else:
                 poly = _clip_near(Xc[i], NEAR)
                 if len(poly) < 3:
@@ -527,6 +574,9 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
                 x0, x1 = max(int(np.floor(pu_i.min())), 0), min(int(np.ceil(pu_i.max())) + 1, W)
                 y0, y1 = max(int(np.floor(pv_i.min())), 0), min(int(np.ceil(pv_i.max())) + 1, H)
                 pts = np.round(np.stack([pu_i - x0, pv_i - y0], axis=1) * 16).astype(np.int32)
+                Hm = H_all[k].copy()
+                Hm[0] -= x0 * Hm[2]
+                Hm[1] -= y0 * Hm[2]
             if x1 <= x0 or y1 <= y0:
                 continue
             zroi = zbuf[y0:y1, x0:x1]
@@ -535,14 +585,12 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
             w, h = x1 - x0, y1 - y0
             mask = np.zeros((h, w), np.uint8)
             cv2.fillConvexPoly(mask, pts, 1, lineType=cv2.LINE_8, shift=4)
-            Hm = H_all[k].copy()
-            Hm[0] -= x0 * Hm[2]
-            Hm[1] -= y0 * Hm[2]
             patch = cv2.warpPerspective(pyramids[mat_list[k]][L_list[k]], Hm, (w, h), flags=cv2.INTER_LINEAR,
                                         borderMode=cv2.BORDER_WRAP)
             c = coef[k]
             iz = (c[0] * u[x0:x1])[None, :] + (c[1] * v[y0:y1])[:, None] + c[2]
-            win = (iz > zroi) & (mask > 0)
+            win = iz > zroi
+            win &= mask.view(np.bool_)  # the mask holds 0 and 1
             np.copyto(zroi, iz, where=win)
             np.copyto(img[y0:y1, x0:x1], patch, where=win[..., None] if colour else win)
     if return_depth:
