@@ -32,6 +32,8 @@ the estimator or in a corrupted estimate:
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import cv2
 
@@ -167,24 +169,46 @@ def camera_velocity(poses: np.ndarray, i: int, dt: float = 0.1) -> np.ndarray:
     return 0.5 * (fwd + bwd)
 
 
+@lru_cache(maxsize=4)
+def _pixel_grid(H: int, W: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates u, v (float32 [H, W]; shared, read-only)."""
+    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    u.flags.writeable = v.flags.writeable = False
+    return u, v
+
+
+def _float32s(a: np.ndarray) -> list:
+    """The entries of ``a`` (row-major) as float32 scalars."""
+    return [np.float32(x) for x in np.ravel(a)]
+
+
 def blur_flow(inv_depth: np.ndarray, K: np.ndarray, T_move: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixel flow (du, dv) of every pixel whose point moves by ``T_move`` (camera coordinates).
 
     Homogeneous back-projection ``[K^-1 (u, v, 1), 1/z]`` handles the sky (1/z = 0: rotation only).
+    Computed in float32 (the scalars too, so that no step widens to float64).
     """
     H, W = inv_depth.shape
-    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
-    Kinv = np.linalg.inv(K).astype(np.float32)
-    x = Kinv[0, 0] * u + Kinv[0, 1] * v + Kinv[0, 2]
-    y = Kinv[1, 1] * v + Kinv[1, 2]
-    R, t = T_move[:3, :3].astype(np.float32), T_move[:3, 3].astype(np.float32)
-    X = R[0, 0] * x + R[0, 1] * y + R[0, 2] + t[0] * inv_depth
-    Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] + t[1] * inv_depth
-    Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] + t[2] * inv_depth
-    Z = np.maximum(Z, 1e-3)
-    u2 = K[0, 0] * X / Z + K[0, 1] * Y / Z + K[0, 2]
-    v2 = K[1, 1] * Y / Z + K[1, 2]
-    return (u2 - u).astype(np.float32), (v2 - v).astype(np.float32)
+    u, v = _pixel_grid(H, W)
+    ki, k = _float32s(np.linalg.inv(K)), _float32s(K)
+    R, t = _float32s(T_move[:3, :3]), _float32s(T_move[:3, 3])
+    x = ki[0] * u + ki[1] * v + ki[2]
+    y = ki[4] * v + ki[5]
+    X = R[0] * x + R[1] * y + R[2] + t[0] * inv_depth
+    Y = R[3] * x + R[4] * y + R[5] + t[1] * inv_depth
+    Z = R[6] * x + R[7] * y + R[8] + t[2] * inv_depth
+    iZ = 1 / np.maximum(Z, np.float32(1e-3))
+    X *= iZ
+    Y *= iZ
+    du = k[0] * X + k[1] * Y + k[2] - u
+    dv = k[4] * Y + k[5] - v
+    return du.astype(np.float32, copy=False), dv.astype(np.float32, copy=False)
+
+
+@lru_cache(maxsize=8)
+def _half_exposure_motion(xi: tuple[float, ...], exposure_s: float) -> np.ndarray:
+    """Camera 0 at t -> camera 0 at t + exposure / 2 (once per frame for all its cameras)."""
+    return se3_exp(-0.5 * exposure_s * np.asarray(xi, float))
 
 
 def motion_blur(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_c0: np.ndarray, xi: np.ndarray,
@@ -199,20 +223,20 @@ def motion_blur(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_c0:
     """
     if exposure_s <= 0:
         return img.astype(np.float32)
-    half = se3_exp(-0.5 * exposure_s * np.asarray(xi, float))  # c0 at t -> c0 at t + exposure/2
+    half = _half_exposure_motion(tuple(float(x) for x in np.ravel(xi)), float(exposure_s))
     T = T_cam_c0 @ half @ np.linalg.inv(T_cam_c0)
     du, dv = blur_flow(inv_depth, K, T)
-    longest = float(np.sqrt(du * du + dv * dv).max()) * 2.0
+    longest = float(cv2.magnitude(du, dv).max()) * 2.0
     n = int(min(max(np.ceil(longest) + 1, 1), max_samples))
     src = img.astype(np.float32)
     if n <= 1:
         return src
-    H, W = inv_depth.shape
-    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
     acc = np.zeros_like(src)
-    # the point seen at pixel p at time t + s sits at p + flow_s(p) at t: sample there (gather)
+    # the point seen at pixel p at time t + s sits at p + flow_s(p) at t: sample there (gather;
+    # the maps are displacements from p)
     for a in np.linspace(-1.0, 1.0, n, dtype=np.float32):
-        acc += cv2.remap(src, u - a * du, v - a * dv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        acc += cv2.remap(src, du * -a, dv * -a, cv2.INTER_LINEAR | cv2.WARP_RELATIVE_MAP,
+                         borderMode=cv2.BORDER_REPLICATE)
     return acc / n
 
 

@@ -580,7 +580,7 @@ def render(scene: Scene, textures: Textures, cam: Camera, T_cam_G: np.ndarray, c
             if x1 <= x0 or y1 <= y0:
                 continue
             zroi = zbuf[y0:y1, x0:x1]
-            if zroi.min() >= iz_list[k]:  # everything there is already nearer: hidden
+            if cv2.minMaxLoc(zroi)[0] >= iz_list[k]:  # everything there is already nearer: hidden
                 continue
             w, h = x1 - x0, y1 - y0
             mask = np.zeros((h, w), np.uint8)
