@@ -4,7 +4,8 @@ Renders the frames of one default drive and reports the median time per stereo f
 the grayscale pair (cameras 0/1), the colour pair (2/3), and a complete dataset frame
 (all four cameras plus PNG encoding, as ``synthetic_dataset`` writes it), and the grayscale
 pair with every effect of the ``kitti`` preset on (traffic, motion blur, sensor, auto-exposure,
-rig, bumps, hard facades; ``dpclite.sim_effects``), side by side with the clean pair. Prints
+rig, bumps, hard facades; ``dpclite.sim_effects``), side by side with the clean pair, and the PNG
+encoding the datasets use against OpenCV's default. Prints
 the machine and its load average: on a shared machine other jobs slow every number down.
 
     python benchmarks/sim_bench.py [--frames 100] [--resolution half|full]
@@ -13,7 +14,6 @@ the machine and its load average: on a shared machine other jobs slow every numb
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
 
@@ -23,6 +23,7 @@ import numpy as np
 from machine_info import machine_description
 
 from dpclite.sim import SimParams, Sensor, T_cam_cam0, build_world, render_frame, render_setup, scale_params, true_projections
+from dpclite.kitti import png_flags
 from dpclite.sim_render import Camera, make_textures, render
 
 
@@ -55,8 +56,7 @@ def main() -> None:
             for k in pair:
                 img = render(world.scene, textures, cams[k], T_cc0[k] @ T_c0_G, colour=k >= 2)
                 if encode:
-                    cv2.imencode(".png", img if k < 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
-                                 [cv2.IMWRITE_PNG_COMPRESSION, 1])
+                    cv2.imencode(".png", img if k < 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR), png_flags(1))
             times.append(time.perf_counter() - t)
         return statistics.median(times)
 
@@ -66,6 +66,21 @@ def main() -> None:
     print(f"grayscale stereo pair (cams 0/1): median {gray * 1e3:6.1f} ms  -> {1 / gray:5.1f} stereo frames/s")
     print(f"colour stereo pair    (cams 2/3): median {colour * 1e3:6.1f} ms  -> {1 / colour:5.1f} stereo frames/s")
     print(f"dataset frame (4 cams + PNG)    : median {full * 1e3:6.1f} ms  -> {1 / full:5.1f} frames/s")
+
+    # PNG: the course's flags (kitti.png_flags: Huffman only after the sub filter) against OpenCV's default
+    frames = [render(world.scene, textures, cams[0], T_cc0[0] @ np.linalg.inv(world.drive.poses[i]))
+              for i in range(0, args.frames, max(args.frames // 20, 1))]
+    for name, flags in (("course (kitti.png_flags)", png_flags(1)), ("OpenCV default, level 1",
+                                                                     [cv2.IMWRITE_PNG_COMPRESSION, 1])):
+        t = time.perf_counter()
+        bufs = [cv2.imencode(".png", f, flags)[1] for f in frames]
+        t_enc = (time.perf_counter() - t) / len(frames)
+        t = time.perf_counter()
+        for b in bufs:
+            cv2.imdecode(b, cv2.IMREAD_UNCHANGED)
+        t_dec = (time.perf_counter() - t) / len(frames)
+        print(f"PNG {name:26s}: encode {t_enc * 1e3:5.2f} ms, decode {t_dec * 1e3:5.2f} ms, "
+              f"{np.mean([len(b) for b in bufs]) / 1024:5.0f} KiB per gray image")
 
     # every effect of the kitti preset, grayscale pair (what the kitti preset writes), beside the clean pair
     fx_params = SimParams(**{**scale_params("small", "kitti").__dict__, "n_frames": args.frames,

@@ -109,21 +109,28 @@ def png_size(path: Path) -> tuple[int, int]:
 
 # --------------------------------------------------------------------------- poses
 
+def png_flags(compression: int = 1) -> list[int]:
+    """OpenCV's PNG flags for :func:`write_png` (also for ``cv2.imencode``)."""
+    import cv2
+
+    return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_STRATEGY,
+            cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+
+
 def write_png(path: str | os.PathLike, img: np.ndarray, compression: int = 1) -> Path:
     """Write ``img`` (uint8, HxW or HxWx3 in OpenCV's BGR order) as a lossless PNG; returns the path.
 
     zlib ``compression`` level with Huffman-only coding after the "sub" row filter: on the
-    course's rendered frames this encodes about 2.5x faster, decodes about 1.5x faster and is
-    slightly smaller than OpenCV's default adaptive filters (``benchmarks/sim_bench.py``); the
-    pixels are the same. A failed write raises OSError naming the file.
+    course's rendered frames this encodes 1.7-2.6x and decodes 1.1-1.6x faster than OpenCV's
+    default adaptive filters at the same level, at about the same size (clean and kitti-preset
+    frames; ``benchmarks/sim_bench.py`` measures both); the pixels are the same. A failed write
+    raises OSError naming the file.
     """
     import cv2
 
     path = Path(path)
-    flags = [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_STRATEGY,
-             cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
     try:
-        ok = cv2.imwrite(str(path), img, flags)
+        ok = cv2.imwrite(str(path), img, png_flags(compression))
     except cv2.error as e:
         raise OSError(f"{path}: could not write image ({str(e).strip().splitlines()[-1]})") from None
     if not ok:
