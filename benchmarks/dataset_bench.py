@@ -3,8 +3,8 @@ radially distorted copy (``python -m dpclite distort``) and the S-VO over every 
 
 Each stage is timed once (wall clock, seconds) into a fresh folder, so nothing is read from
 a cache; the VO writes its cache into that folder too. Rendering and the VO use one process
-per core (``DPCLITE_WORKERS`` sets the number). Prints the machine first: on a shared machine
-other jobs slow every number down. The goal is about 5 minutes for all three on the 2-core
+per core (``DPCLITE_WORKERS`` sets the number). Prints the machine and the disk it writes to
+first: on a shared machine other jobs slow every number down. The goal is about 5 minutes for all three on the 2-core
 course machine.
 
     python benchmarks/dataset_bench.py [--preset kitti] [--sequences N] [--frames N] [--out DIR] [--keep]
@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from machine_info import machine_description
+from machine_info import disk_description, machine_description
 
 from dpclite import kitti
 from dpclite.datasets.distortion import distort_dataset
@@ -46,6 +46,7 @@ def main() -> None:
             if v is not None}
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dpclite-dataset-bench-"))
     base.mkdir(parents=True, exist_ok=True)
+    print(disk_description(base))
     os.environ["DPCLITE_DATA"] = str(base / "data")  # fresh caches: nothing is read from an earlier run
     try:
         t0 = time.perf_counter()

@@ -23,3 +23,24 @@ def machine_description() -> str:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return (f"{platform.node()}: {cpu_name()}, {os.cpu_count()} logical CPUs, "
             f"Python {platform.python_version()}, load average {load:.2f}")
+
+
+def disk_description(path) -> str:
+    """One line: the device, mount point and file system that hold ``path``, and the space free
+    there (from /proc/mounts; on other systems only the free space)."""
+    import shutil
+    from pathlib import Path
+
+    path = Path(path).resolve()
+    free = shutil.disk_usage(path).free / 2**30
+    best = None
+    try:
+        with open("/proc/mounts") as f:
+            for line in f:
+                device, mount, fs = line.split()[:3]
+                if (path == Path(mount) or Path(mount) in path.parents) and (best is None or len(mount) > len(best[1])):
+                    best = (device, mount, fs)
+    except OSError:
+        pass
+    where = f"{best[0]} mounted at {best[1]} ({best[2]})" if best else "its disk"
+    return f"{path}: on {where}, {free:.0f} GiB free"
