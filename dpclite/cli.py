@@ -62,3 +62,9 @@ def frames_argument(value: str):
         return parse_frames(value)
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def require_positive(flag: str, value: int | None) -> None:
+    """A one-line ValueError naming ``flag`` when ``value`` is given and below 1."""
+    if value is not None and value < 1:
+        raise ValueError(f"{flag} must be >= 1, got {value}")

@@ -39,6 +39,7 @@ import time
 from pathlib import Path
 
 from dpclite import experiment, paths
+from dpclite.cli import require_positive
 
 # name -> (TrainConfig.model, TrainConfig.loss)
 CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
@@ -327,10 +328,8 @@ def main(args: argparse.Namespace) -> int:
     args.scale = args.scale or paths.scale()
     if args.epochs is None:
         args.epochs = experiment.EPOCHS[args.scale]
-    if args.epochs < 1:
-        raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
-    if args.max_samples is not None and args.max_samples < 1:
-        raise ValueError(f"--max-samples must be >= 1, got {args.max_samples}")
+    require_positive("--epochs", args.epochs)
+    require_positive("--max-samples", args.max_samples)
     if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
         args.kitti = paths.kitti_root()
     args.preset = experiment.network_preset(args.scale)
@@ -353,14 +352,15 @@ def main(args: argparse.Namespace) -> int:
     tables = build_tables(scores, results, kitti, args.epochs)
 
     doc = tab.tables_json(tables)
+    doc_dict = json.loads(doc)  # what tables.json holds (NaN as null), for removed.md and the figures
 
     def write_tables():
         for key, table in tables.items():
             (out / f"{key}.md").write_text(tab.table_markdown(key, table))
         (out / "tables.json").write_text(doc)
-        (out / "removed.md").write_text(tab.removed_markdown(json.loads(doc)))
+        (out / "removed.md").write_text(tab.removed_markdown(doc_dict))
     log.run("tables", f"{', '.join(tables)} into {out}", write_tables)
-    figures(results, json.loads(doc), out, log)
+    figures(results, doc_dict, out, log)
     (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0))
     print(f"paper: wrote {out}/table1.md, table2.md, tables.json, removed.md, figure5-7.png, removed.png and README.md "
           f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)

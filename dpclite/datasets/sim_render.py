@@ -313,8 +313,10 @@ class Scene:
     def concat(scenes: list["Scene"]) -> "Scene":
         out = Scene(*(np.concatenate([getattr(s, k) for s in scenes]) for k in
                       ("O", "E1", "E2", "normal", "material", "tex_origin")))
-        if all(s._bounds is not None for s in scenes):  # (a static scene's, computed once, plus the vehicles')
-            out._bounds = tuple(np.concatenate([s._bounds[j] for s in scenes]) for j in range(2))
+        # the parts' bounding spheres (a static scene's are computed once): a frame's scene, the static
+        # one plus that frame's vehicles, then never recomputes them for every quad
+        parts = [s.bounds() for s in scenes]
+        out._bounds = tuple(np.concatenate([b[j] for b in parts]) for j in range(2))
         return out
 
 

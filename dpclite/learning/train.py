@@ -343,12 +343,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from dpclite import paths
+    from dpclite.cli import require_positive
     from dpclite.learning.images import parse_hw
 
-    if args.epochs is not None and args.epochs < 1:
-        raise ValueError(f"--epochs must be >= 1, got {args.epochs}")
-    if args.max_samples is not None and args.max_samples < 1:
-        raise ValueError(f"--max-samples must be >= 1, got {args.max_samples}")
+    require_positive("--epochs", args.epochs)
+    require_positive("--max-samples", args.max_samples)
     if any(dp < 1 for dp in args.dp):
         raise ValueError(f"--dp values must be >= 1, got {args.dp}")
     epochs = args.epochs or (30 if paths.is_full_scale() else 8)
