@@ -3,14 +3,16 @@
 One place decides what the learning chapters and ``python -m dpclite paper`` run on, so
 that they agree and a change of world is one edit:
 
-- the dataset: the course's synthetic world at the current scale (``DPCLITE_SCALE``), or a
+- the dataset: the course's synthetic world of the ``kitti`` preset (:data:`PRESET`, chapter 6:
+  its S-VO errs like S-VOs on real KITTI) at the current scale (``DPCLITE_SCALE``), or a
   KITTI download (``DPCLITE_KITTI`` / ``--kitti``) with the paper's folds;
 - its radially distorted copy (eq. 29, figure 4) for the second experiment (Table II);
 - the folds: test sequences, one validation sequence, the rest for training (on KITTI:
   test 00, 02, 05; validation the next sequence; training the rest of 00, 02, 05-10);
 - the window lengths: dp in {3, 4, 5} for training and 4 for testing, {2, 3, 4} and 3
   on distorted images (paper, section "Training & Testing");
-- the training budget per scale (:data:`EPOCHS`, the network preset) and the one model cache
+- the images the networks see (:func:`camera`: colour when every sequence has them, else gray);
+- the training budget per scale (:data:`EPOCHS`, :data:`MAX_SAMPLES`, the network preset) and the one model cache
   (``data/models/``) that the chapters and ``paper`` share, so a model trained by one is
   reused by the other.
 """
@@ -25,6 +27,10 @@ PAPER_TEST = ("00", "02", "05")
 PAPER_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")  # the 'residential' ones the paper keeps
 DP = {"plain": ((3, 4, 5), 4), "distorted": ((2, 3, 4), 3)}
 EPOCHS = {"small": 4, "full": 30}  # full: the paper's 30 epochs; small: what fits the chapter's CPU budget
+#: Training windows drawn afresh each epoch (None: all of them, as the paper). The small world's four
+#: training sequences hold about 15 000 windows at dp 3-5; 3000 an epoch keeps a network near half a minute.
+MAX_SAMPLES = {"small": 3000, "full": None}
+PRESET = "kitti"  # the synthetic world of the experiments (dpclite.datasets.sim_effects.PRESETS)
 
 
 @dataclass(frozen=True)
@@ -37,10 +43,21 @@ class Fold:
 
 
 def synthetic_root(scale: str | None = None) -> Path:
-    """The synthetic dataset of the experiments (built on first use, cached under ``data/synthetic/``)."""
-    from dpclite.datasets.sim import synthetic_dataset
+    """The synthetic dataset of the experiments: the :data:`PRESET` (``kitti``) world of chapter 6
+    (built on first use, cached under ``data/synthetic/``)."""
+    from dpclite.datasets import sim
 
-    return synthetic_dataset(scale, progress=True)
+    return sim.synthetic_dataset(scale, preset=PRESET, progress=True)
+
+
+def camera(root: Path) -> str:
+    """``colour`` when every sequence of ``root`` has the colour pair (cameras 2 and 3), else ``gray``
+    (the ``kitti``-preset world renders the gray pair only; so does the excerpt, but for 10 frames)."""
+    from dpclite.datasets.kitti import Sequence, list_sequences
+    from dpclite.learning.images import CAMERA_PAIRS
+
+    has = [min(Sequence(root, s).frames_available(c) for c in CAMERA_PAIRS["colour"]) > 0 for s in list_sequences(root)]
+    return "colour" if has and all(has) else "gray"
 
 
 def distorted_root(root: Path) -> Path:
@@ -87,7 +104,8 @@ def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str 
                  max_samples: int | None = None):
     """The :class:`dpclite.learning.train.TrainConfig` of a corrector in experiment ``exp``
     (``plain`` or ``distorted``: its dp of :data:`DP`) at the current scale (``DPCLITE_SCALE``).
-    ``max_samples``: at most this many training windows an epoch (a fresh random draw each epoch)."""
+    ``max_samples``: at most this many training windows an epoch (a fresh random draw each epoch;
+    default :data:`MAX_SAMPLES` of the scale)."""
     from dpclite.learning.train import TrainConfig
     from dpclite.paths import scale as current_scale
 
@@ -97,7 +115,7 @@ def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str 
     dps, test_dp = DP[exp]
     return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=network_preset(scale),
                        epochs=EPOCHS[scale] if epochs is None else int(epochs), camera=camera, seed=seed,
-                       augment=augment, max_samples_per_epoch=max_samples)
+                       augment=augment, max_samples_per_epoch=MAX_SAMPLES[scale] if max_samples is None else max_samples)
 
 
 def models_dir() -> Path:

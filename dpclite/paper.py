@@ -70,26 +70,22 @@ class Stages:
 # --------------------------------------------------------------------------- data
 def _dataset(kitti: Path | None, scale: str) -> tuple[Path, str]:
     if kitti is None:
-        return experiment.synthetic_root(scale), f"the synthetic world ({scale} scale)"
+        return experiment.synthetic_root(scale), f"the synthetic {experiment.PRESET}-preset world ({scale} scale)"
     kitti = Path(kitti).expanduser()
     if not (kitti / "sequences").is_dir():
         raise FileNotFoundError(f"--kitti {kitti}: expected a KITTI odometry root holding sequences/ and poses/")
     return kitti, f"the KITTI-layout dataset {kitti}"
 
 
-def _camera(root: Path, wanted: str, log: Stages) -> str:
-    """``wanted``, or gray when some sequence of ``root`` has no colour images (said on stderr)."""
-    from dpclite.datasets.kitti import Sequence, list_sequences
-    from dpclite.learning.images import CAMERA_PAIRS
-
-    if wanted == "colour":
-        missing = [s for s in list_sequences(root)
-                   if min(Sequence(root, s).frames_available(c) for c in CAMERA_PAIRS["colour"]) == 0]
-        if missing:
-            print(f"paper: {root}: no colour images in sequence(s) {', '.join(missing)}: the networks use the "
-                  f"gray pair (--camera gray)", file=log.stream, flush=True)
-            return "gray"
-    return wanted
+def _camera(root: Path, wanted: str | None, log: Stages) -> str:
+    """``wanted``; by default (None) colour when every sequence of ``root`` has colour images, else gray
+    (said on stderr, as is a requested colour that some sequence lacks, which falls back to gray)."""
+    available = experiment.camera(root)
+    if available == "gray" and wanted != "gray":
+        print(f"paper: {root}: not every sequence has colour images: the networks use the gray pair (--camera gray)",
+              file=log.stream, flush=True)
+        return "gray"
+    return wanted or available
 
 
 def _config(name: str, exp: str, args, camera: str):
@@ -310,8 +306,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results/)")
     parser.add_argument("--epochs", type=int, default=None,
                         help="training epochs (default: dpclite.experiment.EPOCHS, 4 small, 30 full, as the chapters)")
-    parser.add_argument("--camera", choices=["colour", "gray"], default="colour",
-                        help="images the networks see (default colour; gray when the dataset has no colour images)")
+    parser.add_argument("--camera", choices=["colour", "gray"], default=None,
+                        help="images the networks see (default: colour when every sequence has them, else gray)")
     parser.add_argument("--sigma-v", default="training", choices=["training", "vo"],
                         help="pose-graph VO covariances (eq. 23): the spread of the VO's errors on the training "
                              "sequences (default, as python -m dpclite correct) or the VO's own, which count pixel "
@@ -320,7 +316,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--augment", default="none", choices=["none", "mirror"],
                         help="networks' training augmentation (as python -m dpclite train; default none, the paper's)")
     parser.add_argument("--max-samples", type=int, default=None, metavar="N",
-                        help="at most N training windows per epoch (a fresh random draw each epoch; default all)")
+                        help="at most N training windows per epoch (a fresh random draw each epoch; default "
+                             "dpclite.experiment.MAX_SAMPLES: 3000 small, all full)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -342,6 +339,7 @@ def main(args: argparse.Namespace) -> int:
     from dpclite.datasets.kitti import list_sequences
 
     kitti = args.kitti is not None and set(experiment.PAPER_SEQUENCES) <= set(list_sequences(root))
+    args.camera = _camera(root, args.camera, log)  # one camera for both experiments (the distorted copy has the same)
     roots = {"plain": root,
              "distorted": log.run("distort", f"the distorted copy of {root} (eq. 29, cached)",
                                   lambda: experiment.distorted_root(root))}

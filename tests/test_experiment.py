@@ -16,9 +16,37 @@ def test_train_config_follows_the_scale_and_the_experiments_dp():
     assert experiment.train_config("linear", epochs=2, scale="small").epochs == 2
     capped = experiment.train_config("dpcnet", scale="small", augment="mirror", max_samples=500)
     assert (capped.augment, capped.max_samples_per_epoch) == ("mirror", 500)
-    assert (small.augment, small.max_samples_per_epoch) == ("none", None)
+    assert (small.augment, small.max_samples_per_epoch) == ("none", experiment.MAX_SAMPLES["small"])
+    assert full.max_samples_per_epoch is None  # full scale: every training window, every epoch
+    assert experiment.MAX_SAMPLES["small"] > 0
     with pytest.raises(ValueError, match="experiment"):
         experiment.train_config("dpcnet", exp="undistorted")
+
+
+def test_the_experiments_world_is_the_kitti_preset(monkeypatch, tmp_path):
+    from dpclite.datasets import sim
+
+    built = {}
+    monkeypatch.setattr(sim, "synthetic_dataset", lambda scale=None, **kw: built.update(scale=scale, **kw) or tmp_path)
+    assert experiment.synthetic_root("small") == tmp_path
+    assert built["preset"] == experiment.PRESET == "kitti" and built["scale"] == "small"
+
+
+def test_camera_is_colour_only_when_every_sequence_has_colour_images(tiny_world, tmp_path):
+    import shutil
+
+    from dpclite.datasets.kitti import list_sequences
+
+    assert experiment.camera(tiny_world) == "gray"  # the tiny world has the gray pair only
+    copy = tmp_path / "copy"
+    shutil.copytree(tiny_world, copy)
+    seqs = list_sequences(copy)
+    for s in seqs:  # the gray images stand in for colour ones: only their presence counts
+        for gray, colour in (("image_0", "image_2"), ("image_1", "image_3")):
+            shutil.copytree(copy / "sequences" / s / gray, copy / "sequences" / s / colour)
+    assert experiment.camera(copy) == "colour"
+    shutil.rmtree(copy / "sequences" / seqs[-1] / "image_3")
+    assert experiment.camera(copy) == "gray"  # one sequence without a colour pair: gray for all
 
 
 def test_the_model_path_is_keyed_on_config_fold_and_content(tiny_world, tmp_path, monkeypatch):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from dpclite import paper
 from dpclite.evaluation import plots, tables
 from dpclite.geometry.lie import se3_exp
 
@@ -132,7 +133,7 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     assert main(argv) == 0
     first_s = time.perf_counter() - t0
     err = capsys.readouterr().err
-    assert "no colour images" in err and "paper: train:" in err
+    assert "not every sequence has colour images" in err and "paper: train:" in err
     for name in ("table1.md", "table2.md", "tables.json", "removed.md", "figure5.png", "figure6.png", "figure7.png", "removed.png", "README.md"):
         assert (out / name).stat().st_size > 0, name
     doc = json.loads((out / "tables.json").read_text())
@@ -207,3 +208,23 @@ def test_removed_figure_draws_the_fused_shares_and_the_papers_means():
     diamonds = ax.lines[0].get_ydata()
     assert abs(diamonds[tables.CORRECTED.index("pose")] - 39.9) < 0.1 and np.isnan(diamonds[0])
     assert len(fig.axes) == 4
+
+
+def test_the_camera_defaults_to_colour_only_where_every_sequence_has_it(tiny_world, tmp_path):
+    import io
+    import shutil
+
+    from dpclite.datasets.kitti import list_sequences
+
+    log = paper.Stages(io.StringIO())
+    assert paper._camera(tiny_world, None, log) == "gray" and "not every sequence" in log.stream.getvalue()
+    assert paper._camera(tiny_world, "colour", log) == "gray"  # asked for, not there: gray, said
+    quiet = paper.Stages(io.StringIO())
+    assert paper._camera(tiny_world, "gray", quiet) == "gray" and quiet.stream.getvalue() == ""
+    copy = tmp_path / "copy"
+    shutil.copytree(tiny_world, copy)
+    for s in list_sequences(copy):  # gray images stand in for colour ones: only their presence counts
+        for gray, colour in (("image_0", "image_2"), ("image_1", "image_3")):
+            shutil.copytree(copy / "sequences" / s / gray, copy / "sequences" / s / colour)
+    assert paper._camera(copy, None, quiet) == "colour" and paper._camera(copy, "gray", quiet) == "gray"
+    assert quiet.stream.getvalue() == ""
