@@ -7,7 +7,8 @@ radially distorted copy, eq. 29) and each of its folds:
 2. the correctors, trained on the fold's training sequences at the experiment's dp (3 4 5,
    or 2 3 4 distorted) and kept at the best validation epoch: the blind ``constant`` and
    ``linear`` ones (refitted, they take a second) and DPC-Net with the pose (SE(3), eqs. 2-3),
-   rotation (SO(3), eqs. 17-18) and yaw losses, with the chapters' budget
+   rotation (SO(3), eqs. 17-18) and yaw losses, and ``dpcnet-residual`` (beyond the paper: the linear
+   correction plus what the images add, chapter 7), with the chapters' budget
    (:func:`dpclite.experiment.train_config`). Models live in the cache the chapters share
    (``data/models/``, :func:`dpclite.experiment.trained_corrector`): one of the same
    configuration trained on data of the same content is reused, an interrupted one resumed;
@@ -43,7 +44,7 @@ from dpclite.cli import require_positive
 
 # name -> (TrainConfig.model, TrainConfig.loss)
 CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
-              "rotation": ("dpcnet", "so3"), "yaw": ("dpcnet", "yaw")}
+              "rotation": ("dpcnet", "so3"), "yaw": ("dpcnet", "yaw"), "residual": ("dpcnet-residual", "se3")}
 FUSES = ("posegraph", "none")
 TRUTH_SIGMA_C_SCALE = 1e4  # Sigma_c of the ground-truth corrections: the linear model's / 1e4 (chapter 8: /100 still lets the chained VO edges pull the fused end away)
 TABLES = {"plain": "table1", "distorted": "table2"}
@@ -213,7 +214,8 @@ def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Pat
 
     use_course_style()
     show = {"svo": "S-VO", "linear/posegraph": "S-VO + linear", "pose/posegraph": "S-VO + DPC-Net pose",
-            "rotation/posegraph": "S-VO + DPC-Net rotation", "yaw/posegraph": "S-VO + DPC-Net yaw"}
+            "rotation/posegraph": "S-VO + DPC-Net rotation", "yaw/posegraph": "S-VO + DPC-Net yaw",
+            "residual/posegraph": "S-VO + DPC-Net residual"}
 
     def pick(exp, keys, extra=None):
         est = {s: {label: r["trajectories"][k] for k, label in keys.items()} for s, r in results[exp].items()}

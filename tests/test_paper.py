@@ -62,14 +62,18 @@ def test_markdown_layout():
     n_cols = 3 + 2 * len(tables.COLUMNS)
     assert all(ln.count("|") == n_cols + 1 for ln in lines)
     body = [ln.split("|")[1:-1] for ln in fused.splitlines() if ln.startswith("| ") and "Sequence" not in ln]
-    # the S-VO, the blind pair, the three DPC-Net losses, the ground truth (fused), the paper's dense row
-    assert [c[2].strip() for c in body] == ["---", "Constant", "Linear", "Pose", "Rotation", "Yaw",
+    # the S-VO, the blind pair, the three DPC-Net losses, the residual network, the ground truth (fused),
+    # the paper's dense row
+    residual = "Residual (linear + images, beyond the paper)"
+    assert [c[2].strip() for c in body] == ["---", "Constant", "Linear", "Pose", "Rotation", "Yaw", residual,
                                              "Pose (perfect)", "---"]
     assert body[0][0].strip() == "00 (1.2 km)" and body[1][0].strip() == ""
     assert [c.strip() for c in body[0][3:]] == ["1.50", "0.250", "—", "12.35", "60.22", "18.25", "2.88", "11.18"]
     assert "Dense" in body[-1][1] and body[-1][3].strip() == "" and body[-1][-1].strip() == "5.42"
     un = [ln.split("|")[1:-1] for ln in unfused.splitlines() if ln.startswith("| ") and "Sequence" not in ln]
-    assert [c[2].strip() for c in un] == ["Constant", "Linear", "Pose", "Rotation", "Yaw", "Pose (perfect)"]
+    assert [c[2].strip() for c in un] == ["Constant", "Linear", "Pose", "Rotation", "Yaw", residual, "Pose (perfect)"]
+    res = next(ln for ln in md.splitlines() if residual in ln).split("|")[1:-1]
+    assert all(c.strip() == "" for c in res[-4:])  # the paper has no residual row
     # Table II: the undistorted S-VO row; no yaw in the paper's Table II
     md2 = tables.table_markdown("table2", _table(kitti=False, distorted=True))
     row = next(ln for ln in md2.splitlines() if "undistorted images" in ln).split("|")[1:-1]
@@ -147,17 +151,17 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     md = (out / "table1.md").read_text()
     assert md.count("| 02 (") == 2 and "every 10 frames" in md
     models = sorted((tmp_path / "data" / "models").glob("*.pt"))  # the cache the chapters share
-    assert len(models) == 10  # 5 correctors x 2 experiments
+    assert len(models) == 12  # 6 correctors x 2 experiments
     assert not list((tmp_path / "data" / "models").glob("*.last"))  # every run finished
     nets = [p for p in models if p.name.startswith("dpcnet-")]
-    assert len(nets) == 6
+    assert len(nets) == 8  # pose, rotation, yaw, residual x 2 experiments
     stamps = {p: p.stat().st_mtime_ns for p in models}
 
     t0 = time.perf_counter()
     assert main(argv) == 0
     second_s = time.perf_counter() - t0
     err = capsys.readouterr().err
-    assert "trained" not in err and "fitted" not in err and err.count("reused") == 10
+    assert "trained" not in err and "fitted" not in err and err.count("reused") == 12
     assert {p: p.stat().st_mtime_ns for p in models} == stamps
     assert second_s < 0.7 * first_s, (first_s, second_s)
     readme = (out / "README.md").read_text()

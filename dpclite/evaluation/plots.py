@@ -162,11 +162,12 @@ def removed_figure(tables_doc: dict, title: str = "Share of the S-VO's segment e
         for ax, col, label in zip(row, ("seg_trans_pct", "seg_rot_millideg_per_m"), ("translation", "rotation")):
             mean = [_finite_mean([got[s].get(f"{n}/posegraph", {}).get(col, np.nan) for s in got]) for n in names]
             x = np.arange(len(names))
-            ax.bar(x, mean, color=["C7", "C7", "C0", "C1", "C2", "C3"][: len(names)])
+            ax.bar(x, mean, color=["C7", "C7", "C0", "C1", "C2", "C4", "C3"][: len(names)])
             ref = [(tab.paper_removed_mean(key, n) or {}).get(col, np.nan) for n in names]
             ax.plot(x, ref, "D", mfc="none", mec="k", ms=8, label="paper (KITTI 00/02/05, mean)")
             ax.axhline(0, color="k", lw=0.8)
-            ax.set_xticks(x, [{"constant": "blind\nconstant", "linear": "blind\nlinear", "truth": "ground\ntruth"}.get(
+            ax.set_xticks(x, [{"constant": "blind\nconstant", "linear": "blind\nlinear", "truth": "ground\ntruth",
+                                "residual": "DPC-Net\nresidual"}.get(
                 n, f"DPC-Net\n{n}") for n in names])
             ax.set_ylabel("removed (%)")
             ax.set_title(f"{table['title'].replace(' (this run)', '')}: segment error, {label}")

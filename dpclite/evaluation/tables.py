@@ -41,9 +41,10 @@ ROWS = {
     "pose": ("S-VO + DPC-Net", "Pose", "Pose"),
     "rotation": ("S-VO + DPC-Net", "Rotation", "Rotation"),
     "yaw": ("S-VO + DPC-Net", "Yaw", "Yaw"),
+    "residual": ("S-VO + DPC-Net", "Residual (linear + images, beyond the paper)", None),
     "truth": ("S-VO + ground truth", "Pose (perfect)", None),
 }
-CORRECTED = ("constant", "linear", "pose", "rotation", "yaw", "truth")
+CORRECTED = ("constant", "linear", "pose", "rotation", "yaw", "residual", "truth")
 FUSES = {"posegraph": "fused (pose graph, eqs. 21-25)", "none": "unfused (replacement scheme)"}
 
 # The paper's Tables I and II: sequence -> (length in km, {row: (m-ATE m, m-ATE deg, seg %, seg millideg/m)})
