@@ -289,8 +289,10 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float) -> str:
              "`figure7.png`; the models are in the cache the chapters share (`data/models/`, listed below).", "",
              f"Ground-truth corrections (a perfect corrector, `xi = log(T*)`, eq. 1) are fused with Sigma_c = "
              f"the linear corrector's residual covariance on the validation sequence / {TRUTH_SIGMA_C_SCALE:g}. "
-             f"Sigma_v of the pose graph: {args.sigma_v} (the VO's own covariances, or its training-set error "
-             f"spread).", "",
+             f"Sigma_v of the pose graph (eq. 23): `--sigma-v {args.sigma_v}`, "
+             + ("the VO's own covariance of every motion." if args.sigma_v == "vo" else
+                "the spread of the VO's frame-to-frame errors on the training sequences.") + " "
+             f"Networks' images: the {args.camera} pair.", "",
              "## Time per stage", "", "| stage | seconds |", "|---|---:|",
              *(f"| {s} | {t:.1f} |" for s, t in per_stage.items()), "",
              "## Every step", "", "| stage | what | seconds |", "|---|---|---:|",

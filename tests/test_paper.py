@@ -166,6 +166,9 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     assert second_s < 0.7 * first_s, (first_s, second_s)
     readme = (out / "README.md").read_text()
     assert "python -m dpclite paper" in readme and "--epochs 1" in readme and "| train |" in readme
+    # the camera and Sigma_v it used, said in words; the command names the camera it resolved to
+    assert "--camera gray" in readme and "the gray pair" in readme
+    assert "`--sigma-v training`, the spread of the VO's frame-to-frame errors on the training sequences" in readme
 
 
 def test_share_removed_is_against_the_svo_row_and_the_papers_means_are_its_claims():
