@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -371,3 +373,18 @@ def test_sequences_rendered_in_parallel_are_byte_identical(tmp_path, monkeypatch
         return {k: {kk: vv for kk, vv in v.items() if kk != "seconds"} for k, v in load_manifest(root)["sequences"].items()}
 
     assert summaries(one) == summaries(two)
+
+
+def test_a_generator_version_bump_rebuilds_a_cached_dataset(tmp_path, monkeypatch):
+    """A dataset rendered by an older generator (same parameters, other SIM_VERSION) is not taken as cached."""
+    from dpclite.datasets import sim
+
+    kw = dict(root=tmp_path / "w", n_sequences=1, n_frames=3, colour=False)
+    root = sim.synthetic_dataset("small", **kw)
+    stamp = (root / "sequences" / "00" / "image_0" / "000000.png").stat().st_mtime_ns
+    assert sim.synthetic_dataset("small", **kw) == root  # same version: cached, nothing rewritten
+    assert (root / "sequences" / "00" / "image_0" / "000000.png").stat().st_mtime_ns == stamp
+    monkeypatch.setattr(sim, "SIM_VERSION", sim.SIM_VERSION + 1)
+    sim.synthetic_dataset("small", **kw)
+    assert json.loads((root / "manifest.json").read_text())["sim_version"] == sim.SIM_VERSION
+    assert (root / "sequences" / "00" / "image_0" / "000000.png").stat().st_mtime_ns != stamp

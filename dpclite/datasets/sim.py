@@ -51,8 +51,9 @@ from dpclite.datasets.sim_traffic import make_traffic, traffic_scene
 from dpclite.datasets.sim_world import (CAMERA_HEIGHT, add_markers, drive, populate, random_route, replay, resample_path,
                                road_grid, route_path, terrain)
 
-#: Bump when the generator changes what it writes (invalidates cached datasets).
-SIM_VERSION = 1
+#: Bump when the generator changes what it writes (invalidates cached datasets). 2: the renderer's stable
+#: depth order and float32 motion blur (2026-12-17) changed a few pixels; worlds of version 1 are rebuilt.
+SIM_VERSION = 2
 
 #: Rectified projection matrices of KITTI odometry sequence 06 (its calib.txt), full resolution.
 KITTI06_P = {
