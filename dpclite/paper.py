@@ -131,7 +131,7 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
     from dpclite.geometry.trajectory import trajectory_distances
 
     test_dp = experiment.DP[exp][1]
-    camera = _camera(root, args.camera, log)
+    camera = args.camera  # resolved once by main (_camera): the distorted copy has the same cameras
     size = PRESETS[args.preset].input_size
     out = {}
     for fold in experiment.folds(root):
@@ -343,7 +343,7 @@ def main(args: argparse.Namespace) -> int:
     from dpclite.datasets.kitti import list_sequences
 
     kitti = args.kitti is not None and set(experiment.PAPER_SEQUENCES) <= set(list_sequences(root))
-    args.camera = _camera(root, args.camera, log)  # one camera for both experiments (the distorted copy has the same)
+    args.camera = _camera(root, args.camera, log)  # one camera for both experiments
     roots = {"plain": root,
              "distorted": log.run("distort", f"the distorted copy of {root} (eq. 29, cached)",
                                   lambda: experiment.distorted_root(root))}

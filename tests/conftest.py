@@ -49,3 +49,19 @@ def tiny_world(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("world") / "w"
     return synthetic_dataset("small", root=root, n_sequences=3, n_frames=40, colour=False)
+
+
+@pytest.fixture
+def tiny_world_with_colour(tiny_world, tmp_path):
+    """A copy of :func:`tiny_world` whose gray images also stand in as the colour pair (cameras 2 and 3):
+    only their presence counts for the camera choice."""
+    import shutil
+
+    from dpclite.datasets.kitti import list_sequences
+
+    copy = tmp_path / "with-colour"
+    shutil.copytree(tiny_world, copy)
+    for s in list_sequences(copy):
+        for gray, colour in (("image_0", "image_2"), ("image_1", "image_3")):
+            shutil.copytree(copy / "sequences" / s / gray, copy / "sequences" / s / colour)
+    return copy

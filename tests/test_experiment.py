@@ -32,21 +32,16 @@ def test_the_experiments_world_is_the_kitti_preset(monkeypatch, tmp_path):
     assert built["preset"] == experiment.PRESET == "kitti" and built["scale"] == "small"
 
 
-def test_camera_is_colour_only_when_every_sequence_has_colour_images(tiny_world, tmp_path):
+def test_camera_is_colour_only_when_every_sequence_has_colour_images(tiny_world, tiny_world_with_colour):
     import shutil
 
     from dpclite.datasets.kitti import list_sequences
 
     assert experiment.camera(tiny_world) == "gray"  # the tiny world has the gray pair only
-    copy = tmp_path / "copy"
-    shutil.copytree(tiny_world, copy)
-    seqs = list_sequences(copy)
-    for s in seqs:  # the gray images stand in for colour ones: only their presence counts
-        for gray, colour in (("image_0", "image_2"), ("image_1", "image_3")):
-            shutil.copytree(copy / "sequences" / s / gray, copy / "sequences" / s / colour)
-    assert experiment.camera(copy) == "colour"
-    shutil.rmtree(copy / "sequences" / seqs[-1] / "image_3")
-    assert experiment.camera(copy) == "gray"  # one sequence without a colour pair: gray for all
+    assert experiment.camera(tiny_world_with_colour) == "colour"
+    last = list_sequences(tiny_world_with_colour)[-1]
+    shutil.rmtree(tiny_world_with_colour / "sequences" / last / "image_3")
+    assert experiment.camera(tiny_world_with_colour) == "gray"  # one sequence without a colour pair: gray for all
 
 
 def test_the_model_path_is_keyed_on_config_fold_and_content(tiny_world, tmp_path, monkeypatch):

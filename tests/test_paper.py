@@ -217,21 +217,14 @@ def test_removed_figure_draws_the_fused_shares_and_the_papers_means():
     assert len(fig.axes) == 4
 
 
-def test_the_camera_defaults_to_colour_only_where_every_sequence_has_it(tiny_world, tmp_path):
+def test_the_camera_defaults_to_colour_only_where_every_sequence_has_it(tiny_world, tiny_world_with_colour):
     import io
-    import shutil
-
-    from dpclite.datasets.kitti import list_sequences
 
     log = paper.Stages(io.StringIO())
     assert paper._camera(tiny_world, None, log) == "gray" and "not every sequence" in log.stream.getvalue()
     assert paper._camera(tiny_world, "colour", log) == "gray"  # asked for, not there: gray, said
     quiet = paper.Stages(io.StringIO())
     assert paper._camera(tiny_world, "gray", quiet) == "gray" and quiet.stream.getvalue() == ""
-    copy = tmp_path / "copy"
-    shutil.copytree(tiny_world, copy)
-    for s in list_sequences(copy):  # gray images stand in for colour ones: only their presence counts
-        for gray, colour in (("image_0", "image_2"), ("image_1", "image_3")):
-            shutil.copytree(copy / "sequences" / s / gray, copy / "sequences" / s / colour)
-    assert paper._camera(copy, None, quiet) == "colour" and paper._camera(copy, "gray", quiet) == "gray"
+    assert paper._camera(tiny_world_with_colour, None, quiet) == "colour"
+    assert paper._camera(tiny_world_with_colour, "gray", quiet) == "gray"
     assert quiet.stream.getvalue() == ""
