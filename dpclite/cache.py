@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import stat
 import threading
 import time
 from pathlib import Path
@@ -56,21 +57,28 @@ def _memo() -> dict[str, str]:
 RACY_NS = 2_000_000_000  # files younger than this are hashed every time
 
 
-def _stat_key(path: Path) -> str | None:
-    """The memo key of a file, or None when it was modified too recently to trust its stamp."""
-    st = path.stat()
+def _key_of(resolved: str, st: os.stat_result) -> str | None:
     if time.time_ns() - st.st_mtime_ns < RACY_NS:
         return None
-    return f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}"
+    return f"{resolved}|{st.st_size}|{st.st_mtime_ns}|{st.st_ino}"
 
 
 def file_digest(path: str | os.PathLike) -> str:
     """SHA-1 of a file's bytes (hex), remembered on its path, size, mtime and inode."""
-    global _MEMO_DIRTY
     path = Path(path)
-    if not path.is_file():
+    return _digest(os.fspath(path), str(path.resolve()))
+
+
+def _digest(path: str, resolved: str) -> str:
+    """:func:`file_digest` of ``path`` whose resolved form is known: one ``stat`` for a remembered file."""
+    global _MEMO_DIRTY
+    try:
+        st = os.stat(path)
+    except OSError:
+        st = None
+    if st is None or not stat.S_ISREG(st.st_mode):
         raise FileNotFoundError(f"{path}: missing (cannot fingerprint it)")
-    key = _stat_key(path)
+    key = _key_of(resolved, st)
     if key is not None:
         with _LOCK:
             known = _memo().get(key)
@@ -132,13 +140,43 @@ def fingerprint(params=None, files: Iterable[str | os.PathLike] = (), root: str 
     contents and their order count.
     """
     h = hashlib.sha1(_json(params).encode())
-    base = None if root is None else Path(root).resolve()
+    base = None if root is None else str(Path(root).resolve())
+    resolve = _folder_resolver()
     for f in files:
-        p = Path(f)
-        name = str(p.resolve().relative_to(base)) if base is not None else ""
-        h.update(f"\0{name}\0{file_digest(p)}".encode())
+        p = os.fspath(f if isinstance(f, Path) else Path(f))  # Path's normal form, not rebuilt when given
+        full = resolve(p)
+        name = _relative(full, base, f) if base is not None else ""
+        h.update(f"\0{name}\0{_digest(p, full)}".encode())
     save_memo()
     return h.hexdigest()
+
+
+def _folder_resolver():
+    """``str(Path(p).resolve())`` for many files, each folder resolved once: a dataset's thousands of
+    images share a few folders, and resolving every path anew (a ``stat`` per path component) was most
+    of the time of a cache look-up. Lives for one :func:`fingerprint` call, so nothing goes stale."""
+    folders: dict[str, str] = {}
+
+    def resolve(p: str) -> str:
+        if os.path.islink(p):  # a linked file resolves to wherever it points
+            return str(Path(p).resolve())
+        head, tail = os.path.split(p)
+        folder = folders.get(head)
+        if folder is None:
+            folder = folders[head] = str(Path(head or ".").resolve())
+        return os.path.join(folder, tail)
+
+    return resolve
+
+
+def _relative(full: str, base: str, original) -> str:
+    """``str(Path(full).relative_to(base))`` for resolved paths (a ValueError outside ``base``)."""
+    if full == base:
+        return "."
+    prefix = base if base.endswith(os.sep) else base + os.sep
+    if not full.startswith(prefix):
+        raise ValueError(f"{original}: resolves to {full}, outside the dataset root {base}")
+    return full[len(prefix):]
 
 
 def dataset_files(root: str | os.PathLike, seq_ids: Iterable[str]) -> list[Path]:
@@ -149,7 +187,12 @@ def dataset_files(root: str | os.PathLike, seq_ids: Iterable[str]) -> list[Path]
         folder = root / "sequences" / seq_id
         if not folder.is_dir():
             raise FileNotFoundError(f"{folder}: missing sequence folder")
-        out.extend(sorted(p for p in folder.rglob("*") if p.is_file()))
+        found = []  # (path components below the folder, path): the order of sorted Paths, cheaper
+        for dirpath, _, filenames in os.walk(folder):  # linked folders are listed, not entered (as rglob)
+            below = tuple(Path(dirpath).relative_to(folder).parts)
+            found.extend((below + (n,), os.path.join(dirpath, n)) for n in filenames
+                         if os.path.isfile(os.path.join(dirpath, n)))
+        out.extend(Path(full) for _, full in sorted(found))
         pose = root / "poses" / f"{seq_id}.txt"
         if pose.is_file():
             out.append(pose)

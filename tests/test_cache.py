@@ -88,3 +88,55 @@ def test_subsample_is_rebuilt_when_its_source_changes_in_place(tmp_path, kitti_f
     subsample.subsample(src, out, size=(16, 8))  # same request, new source content: rebuilt, no --force needed
     fresh = subsample.load_resized_cache(out, "00")
     assert not np.array_equal(cached, fresh)
+
+
+def _reference_key(params, files, root):
+    """The key's definition, spelled out slowly: SHA-1 of the parameters' JSON, then each file's
+    name (resolved, relative to the resolved root) and the SHA-1 of its bytes."""
+    import hashlib
+    import json
+    from pathlib import Path
+
+    h = hashlib.sha1(json.dumps(params, sort_keys=True).encode())
+    base = Path(root).resolve()
+    for f in files:
+        name = str(Path(f).resolve().relative_to(base))
+        h.update(f"\0{name}\0{hashlib.sha1(Path(f).read_bytes()).hexdigest()}".encode())
+    return h.hexdigest()
+
+
+def test_the_key_is_its_definition_through_linked_folders_and_files(tmp_path):
+    real = tmp_path / "real" / "seq"
+    (real / "image_0").mkdir(parents=True)
+    for k in range(3):
+        (real / "image_0" / f"{k:06d}.png").write_bytes(bytes([k]) * (k + 5))
+    (tmp_path / "outside.txt").write_text("calib")
+    (real / "calib.txt").symlink_to(tmp_path / "outside.txt")  # a linked file resolves outside the folder
+    (tmp_path / "view").symlink_to(tmp_path / "real")  # the dataset reached through a linked folder
+    root = tmp_path / "view"
+    files = [root / "seq" / "image_0" / f"{k:06d}.png" for k in (2, 0, 1)]
+    assert cache.fingerprint({"k": 1}, files=files, root=root) == _reference_key({"k": 1}, files, root)
+    with pytest.raises(ValueError):  # the linked file lies outside the root: no name relative to it
+        cache.fingerprint(None, files=[root / "seq" / "calib.txt"], root=root)
+    assert cache.fingerprint(None, files=[root / "seq" / "calib.txt"], root=tmp_path) == \
+        _reference_key(None, [root / "seq" / "calib.txt"], tmp_path)
+
+
+def test_dataset_files_lists_every_file_in_path_order(tmp_path):
+    from pathlib import Path
+
+    root = tmp_path / "ds"
+    seq = root / "sequences" / "00"
+    for sub in ("image_1", "image_0", "image_0/deeper"):
+        (seq / sub).mkdir(parents=True, exist_ok=True)
+    for rel in ("times.txt", "calib.txt", "image_1/000001.png", "image_1/000000.png", "image_0/000000.png",
+                "image_0/deeper/x.bin", "image_0-notes.txt"):
+        (seq / rel).write_text(rel)
+    (seq / "linked.txt").symlink_to(seq / "times.txt")
+    (seq / "broken.txt").symlink_to(seq / "nowhere.txt")
+    (root / "poses").mkdir()
+    (root / "poses" / "00.txt").write_text("poses")
+    expected = sorted(p for p in Path(seq).rglob("*") if p.is_file()) + [root / "poses" / "00.txt"]
+    assert cache.dataset_files(root, ["00"]) == expected
+    with pytest.raises(FileNotFoundError, match="01"):
+        cache.dataset_files(root, ["01"])
