@@ -126,7 +126,7 @@ def _sigma_v_mode(data, wanted: str) -> str:
 def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dict:
     """Every fold of ``exp``: ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``."""
     from dpclite.learning.correct import apply_corrections, correct_sequence, fusion_covariances
-    from dpclite.learning.dataset import load_sequence
+    from dpclite.learning.dataset import load_sequences
     from dpclite.learning.dpcnet import PRESETS
     from dpclite.geometry.trajectory import trajectory_distances
 
@@ -136,9 +136,12 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
     out = {}
     for fold in experiment.folds(root):
         fold_name = "test-" + "-".join(fold.test)
-        # the test sequences only: training loads (and caches) its own sequences when a model is not cached
-        data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(fold.test)} (cached)",
-                       lambda: {s: load_sequence(root, s, camera, size, progress=False) for s in fold.test})
+        # every sequence of the fold at once, so that the S-VO runs not yet cached run side by side (training
+        # then reads them from the cache); the experiment keeps the test sequences
+        every = list(fold.train) + [fold.val] + [s for s in fold.test if s not in fold.train and s != fold.val]
+        data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(every)} (cached)",
+                       lambda: {d.seq_id: d for d in load_sequences(root, every, camera, size, progress=False)
+                                if d.seq_id in fold.test})
         models = {}
         for name in CORRECTORS:
             models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(

@@ -267,3 +267,24 @@ def test_max_samples_caps_every_epoch(rng):
     for h in payload["history"][1:]:
         assert round(h["samples_per_s"] * h["seconds"]) == 20  # of 168 windows (60 frames: 57 + 56 + 55 at dp 3, 4, 5)
     assert payload["n_train"] == 168
+
+
+def test_load_sequences_runs_the_missing_vo_side_by_side_and_matches_one_load_each(tiny_world, tmp_path, monkeypatch):
+    from dpclite import parallel
+    from dpclite.learning.dataset import load_sequence, load_sequences
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))  # nothing cached yet
+    monkeypatch.setenv("DPCLITE_WORKERS", "2")
+    launched = []
+    real = parallel.python_process
+    monkeypatch.setattr(parallel, "python_process", lambda *a, **k: launched.append(a[2]) or real(*a, **k))
+    many = load_sequences(tiny_world, ["00", "01", "02"], "gray", (16, 48), progress=False)
+    assert sorted(launched) == ["00", "01", "02"]  # each VO in its own process
+    assert [d.seq_id for d in many] == ["00", "01", "02"]
+    for d in many:
+        one = load_sequence(tiny_world, d.seq_id, "gray", (16, 48), progress=False)  # read from the caches
+        assert np.array_equal(one.frames, d.frames) and np.array_equal(one.vo, d.vo) and np.array_equal(one.gt, d.gt)
+        assert one.frames.shape[2:] == (16, 48, 1) and len(one.vo) == len(one.gt) == len(one.frames)
+    assert sorted(launched) == ["00", "01", "02"]  # nothing ran again
+    blind = load_sequences(tiny_world, ["01"], None, (16, 48), progress=False)[0]
+    assert blind.frames is None and np.array_equal(blind.vo, many[1].vo)

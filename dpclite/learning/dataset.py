@@ -41,25 +41,42 @@ def load_sequence(root, seq_id: str, camera: str | None = "colour", size: tuple[
                   vo_camera: str = "gray", progress: bool = True) -> SequenceData:
     """Ground truth, the (cached) S-VO over every frame with images, and the resized frames
     of the ``camera`` pair (none with ``camera=None``: a blind corrector needs no image)."""
+    return load_sequences(root, [seq_id], camera, size, vo_camera, progress)[0]
+
+
+def load_sequences(root, seq_ids, camera: str | None = "colour", size: tuple[int, int] = (32, 96),
+                   vo_camera: str = "gray", progress: bool = True) -> list[SequenceData]:
+    """:func:`load_sequence` of several sequences of ``root``, in order. The S-VO runs of those not
+    yet cached run side by side, one process per core (:func:`dpclite.vo.prefetch_vo`), and the
+    resized frames of two sequences at a time (PNG decoding releases the GIL): the same results
+    as one :func:`load_sequence` call each, in about half the time on two cores."""
+    from dpclite import parallel, paths
     from dpclite.datasets.kitti import Sequence
     from dpclite.geometry.trajectory import select_frames
     from dpclite.learning.images import resized_frames
-    from dpclite.odometry.vo import run_vo
-
-    seq = Sequence(root, seq_id)
-    if seq.poses is None:
-        raise FileNotFoundError(f"{seq.root / 'poses' / (seq.seq_id + '.txt')}: missing ground truth; "
-                                f"sequence {seq.seq_id} cannot give correction targets")
-    frames = None if camera is None else resized_frames(seq, camera, size, progress=progress)
     from dpclite.odometry.stereo_camera import camera_indices
+    from dpclite.odometry.vo import prefetch_vo, run_vo
 
-    n_vo = seq.frames_available(camera_indices(vo_camera)[0])
-    m = min(n_vo, len(seq.poses), n_vo if frames is None else len(frames))
-    res = run_vo(seq, (0, m), vo_camera, cache=True, progress=progress)
-    cov = getattr(res, "covariances", None)
-    return SequenceData(seq.seq_id, select_frames(seq.poses, 0, m), np.asarray(res.poses),
-                        None if frames is None else frames[:m],
-                        None if cov is None else np.asarray(cov))
+    seqs = [Sequence(root, s) for s in seq_ids]
+    for seq in seqs:
+        if seq.poses is None:
+            raise FileNotFoundError(f"{seq.root / 'poses' / (seq.seq_id + '.txt')}: missing ground truth; "
+                                    f"sequence {seq.seq_id} cannot give correction targets")
+    frames = [None] * len(seqs) if camera is None else list(parallel.side_by_side(
+        lambda seq: resized_frames(seq, camera, size, progress=progress), seqs, paths.workers(len(seqs))))
+    ranges = []
+    for seq, f in zip(seqs, frames):
+        n_vo = seq.frames_available(camera_indices(vo_camera)[0])
+        ranges.append((0, min(n_vo, len(seq.poses), n_vo if f is None else len(f))))
+    prefetch_vo(list(zip(seqs, ranges)), vo_camera, progress)
+    out = []
+    for seq, f, ab in zip(seqs, frames, ranges):
+        res = run_vo(seq, ab, vo_camera, cache=True, progress=progress)
+        cov = getattr(res, "covariances", None)
+        m = ab[1]
+        out.append(SequenceData(seq.seq_id, select_frames(seq.poses, 0, m), np.asarray(res.poses),
+                                None if f is None else f[:m], None if cov is None else np.asarray(cov)))
+    return out
 
 
 @dataclass

@@ -372,7 +372,7 @@ def train_from_data(root, train_ids, val_ids, config: TrainConfig, out: Path | N
                     progress=print) -> dict:
     """Load the sequences (VO and resized frames cached) and fit ``config.model``."""
     from dpclite.datasets.kitti import normalise_seq_id
-    from dpclite.learning.dataset import load_sequence
+    from dpclite.learning.dataset import load_sequences
     from dpclite.learning.dpcnet import PRESETS
 
     train_ids = [normalise_seq_id(s) for s in train_ids]
@@ -382,10 +382,9 @@ def train_from_data(root, train_ids, val_ids, config: TrainConfig, out: Path | N
         raise ValueError(f"sequence(s) {', '.join(overlap)} are both in --train and --val")
     size = config.size or PRESETS[config.preset].input_size
     camera = None if config.model in ("constant", "linear") else config.camera
-    load = lambda s: load_sequence(root, s, camera, size, progress=False)  # noqa: E731
     progress(f"loading {len(train_ids) + len(val_ids)} sequence(s) from {root} (S-VO and resized frames, cached)")
-    train_data = [load(s) for s in train_ids]
-    val_data = [load(s) for s in val_ids]
+    loaded = load_sequences(root, train_ids + val_ids, camera, size, progress=False)
+    train_data, val_data = loaded[:len(train_ids)], loaded[len(train_ids):]
     if config.model in ("constant", "linear"):
         return fit_blind_from_data(train_data, val_data, config)
     return train_network(train_data, val_data, config, out=out, resume=resume, progress=progress)

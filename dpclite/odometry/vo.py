@@ -486,16 +486,22 @@ def run_vo_many(seqs, frames: tuple[int, int | None] | None = None, camera: str 
     """:func:`run_vo` (default parameters, cached) over several sequences, those not yet in the
     cache computed side by side, one process per core (:mod:`dpclite.parallel`); the
     results are read back from the cache in order, the same as one :func:`run_vo` call each."""
-    from dpclite import parallel, paths
     from dpclite.odometry.stereo_camera import camera_indices
 
     seqs = list(seqs)
-    missing = []
-    for seq in seqs:
-        n = seq.frames_available(camera_indices(camera)[0])
-        ab = resolve_frames(frames, n, f"the {camera} images of {seq.path}")
-        if not _cache_path(seq, ab, camera, VOParams()).exists():
-            missing.append((seq, ab))
+    ranges = [resolve_frames(frames, seq.frames_available(camera_indices(camera)[0]), f"the {camera} images of {seq.path}")
+              for seq in seqs]
+    prefetch_vo(list(zip(seqs, ranges)), camera, progress)
+    return [run_vo(seq, ab, camera, cache=True, progress=progress) for seq, ab in zip(seqs, ranges)]
+
+
+def prefetch_vo(items, camera: str = "gray", progress: bool = False) -> None:
+    """Fill the cache of :func:`run_vo` (default parameters) for ``items``, pairs ``(seq, (a, b))``
+    of a sequence and its frame range, side by side, one process per core; those already cached
+    are skipped, and a single missing one is left to the caller's own :func:`run_vo`."""
+    from dpclite import parallel, paths
+
+    missing = [(seq, ab) for seq, ab in items if not _cache_path(seq, ab, camera, VOParams()).exists()]
     n_workers = paths.workers(len(missing))
     if len(missing) > 1 and n_workers > 1:
         code = ("import sys; from dpclite.datasets.kitti import Sequence; from dpclite.vo import run_vo; "
@@ -508,7 +514,6 @@ def run_vo_many(seqs, frames: tuple[int, int | None] | None = None, camera: str 
                                     what=f"{seq.path}: the VO of frames {a}:{b}")
 
         list(parallel.side_by_side(one, missing, n_workers))
-    return [run_vo(seq, frames, camera, cache=True, progress=progress) for seq in seqs]
 
 
 # --------------------------------------------------------------------------- CLI
