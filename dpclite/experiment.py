@@ -101,7 +101,7 @@ def network_preset(scale: str | None = None) -> str:
 
 def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str = "colour",
                  epochs: int | None = None, seed: int = 0, scale: str | None = None, augment: str = "none",
-                 max_samples: int | None = None):
+                 max_samples: int | None = None, trim: float | None = None):
     """The :class:`dpclite.learning.train.TrainConfig` of a corrector in experiment ``exp``
     (``plain`` or ``distorted``: its dp of :data:`DP`) at the current scale (``DPCLITE_SCALE``).
     ``max_samples``: at most this many training windows an epoch (a fresh random draw each epoch;
@@ -115,7 +115,8 @@ def train_config(model: str, loss: str = "se3", exp: str = "plain", camera: str 
     dps, test_dp = DP[exp]
     return TrainConfig(model=model, loss=loss, dps=tuple(dps), val_dp=test_dp, preset=network_preset(scale),
                        epochs=EPOCHS[scale] if epochs is None else int(epochs), camera=camera, seed=seed,
-                       augment=augment, max_samples_per_epoch=MAX_SAMPLES[scale] if max_samples is None else max_samples)
+                       augment=augment, max_samples_per_epoch=MAX_SAMPLES[scale] if max_samples is None else max_samples,
+                       trim=trim)
 
 
 def models_dir() -> Path:
@@ -133,7 +134,10 @@ def corrector_path(root: Path, fold: Fold, config) -> Path:
     from dpclite.cache import dataset_files, fingerprint
 
     seqs = list(fold.train) + [fold.val]
-    key = fingerprint({"kind": "corrector", "config": asdict(config), "train": list(fold.train), "val": fold.val},
+    config_key = asdict(config)
+    if config_key.get("trim") is None:  # added later: models trained before it keep their keys
+        config_key.pop("trim", None)
+    key = fingerprint({"kind": "corrector", "config": config_key, "train": list(fold.train), "val": fold.val},
                       files=dataset_files(root, seqs), root=root)
     return models_dir() / f"{config.model}-{config.loss}-{config.camera}-{key[:16]}.pt"
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import shlex
@@ -92,7 +93,8 @@ def _camera(root: Path, wanted: str | None, log: Stages) -> str:
 def _config(name: str, exp: str, args, camera: str):
     model, loss = CORRECTORS[name]
     return experiment.train_config(model, loss, exp, camera=camera, epochs=args.epochs, seed=args.seed,
-                                   scale=args.scale, augment=args.augment, max_samples=args.max_samples)
+                                   scale=args.scale, augment=args.augment, max_samples=args.max_samples,
+                                   trim=args.trim)
 
 
 def _corrector(name: str, config, root: Path, fold, log: Stages):
@@ -274,6 +276,8 @@ def command(args) -> str:
         parts += ["--augment", args.augment]
     if args.max_samples is not None:
         parts += ["--max-samples", str(args.max_samples)]
+    if args.trim is not None:
+        parts += ["--trim", f"{args.trim:g}"]
     if args.kitti is not None:
         parts += ["--kitti", str(args.kitti)]
     env = " ".join(f"{k}={shlex.quote(os.environ[k])}" for k in ("DPCLITE_DATA",) if os.environ.get(k))
@@ -295,7 +299,10 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float) -> str:
              f"Sigma_v of the pose graph (eq. 23): `--sigma-v {args.sigma_v}`, "
              + ("the VO's own covariance of every motion." if args.sigma_v == "vo" else
                 "the spread of the VO's frame-to-frame errors on the training sequences.") + " "
-             f"Networks' images: the {args.camera} pair.", "",
+             f"Networks' images: the {args.camera} pair. "
+             + ("Every corrector was trained on every training window (as the paper)." if args.trim is None else
+                f"Every corrector was trained without the windows of gross VO failures (`--trim {args.trim:g}`: "
+                "targets more than that many robust standard deviations from the median)."), "",
              "## Time per stage", "", "| stage | seconds |", "|---|---:|",
              *(f"| {s} | {t:.1f} |" for s, t in per_stage.items()), "",
              "## Every step", "", "| stage | what | seconds |", "|---|---|---:|",
@@ -322,6 +329,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--augment", default="none", choices=["none", "mirror"],
                         help="networks' training augmentation (as python -m dpclite train; default none, the paper's)")
+    parser.add_argument("--trim", type=float, default=None, metavar="K",
+                        help="beyond the paper: every corrector trained without the windows of gross VO failures "
+                             "(as python -m dpclite train --trim; default: every window, as the paper)")
     parser.add_argument("--max-samples", type=int, default=None, metavar="N",
                         help="at most N training windows per epoch (a fresh random draw each epoch; default "
                              "dpclite.experiment.MAX_SAMPLES: 3000 small, all full)")
@@ -334,6 +344,8 @@ def main(args: argparse.Namespace) -> int:
         args.epochs = experiment.EPOCHS[args.scale]
     require_positive("--epochs", args.epochs)
     require_positive("--max-samples", args.max_samples)
+    if args.trim is not None and not (math.isfinite(args.trim) and args.trim > 0):
+        raise ValueError(f"--trim must be a positive number of robust standard deviations, got {args.trim}")
     if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
         args.kitti = paths.kitti_root()
     args.preset = experiment.network_preset(args.scale)
@@ -375,7 +387,7 @@ def main(args: argparse.Namespace) -> int:
 def run(out: Path | str = "results", **options) -> Path:
     """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
     command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
-    ``seed``, ``augment``, ``max_samples``); the output folder is returned."""
+    ``seed``, ``augment``, ``max_samples``, ``trim``); the output folder is returned."""
     parser = argparse.ArgumentParser(prog="dpclite paper")
     add_arguments(parser)
     args = parser.parse_args([])

@@ -288,3 +288,84 @@ def test_load_sequences_runs_the_missing_vo_side_by_side_and_matches_one_load_ea
     assert sorted(launched) == ["00", "01", "02"]  # nothing ran again
     blind = load_sequences(tiny_world, ["01"], None, (16, 48), progress=False)[0]
     assert blind.frames is None and np.array_equal(blind.vo, many[1].vo)
+
+
+def _blind_samples(rng, n=400, failures=(17, 90, 233, 311)):
+    """Windows whose target is a fixed linear function of the VO's estimate plus small noise, but for a
+    few gross VO failures with targets a hundred times larger."""
+    from dpclite.learning.targets import CorrectionSamples
+
+    xi_vo = rng.normal(scale=[0.3, 0.02, 2.0, 0.01, 0.02, 0.01], size=(n, 6))
+    A = np.zeros((7, 6))
+    A[2, 2], A[6, 4], A[6, 0] = -0.01, 0.002, 0.01  # a scale error, a pitch bias, a lateral offset
+    xi_t = np.hstack([xi_vo, np.ones((n, 1))]) @ A + rng.normal(scale=1e-3, size=(n, 6))
+    xi_t[list(failures)] += rng.normal(scale=0.3, size=(len(failures), 6))
+    eye = np.tile(np.eye(4), (n, 1, 1))
+    return CorrectionSamples(seq=np.array(["00"] * n), start=np.arange(n), dp=np.full(n, 4), T_true=eye, T_vo=eye,
+                             T_target=eye, xi_target=xi_t, xi_vo=xi_vo), A
+
+
+def test_the_gross_failure_screen_drops_the_failed_windows_only(rng):
+    from dpclite.learning.targets import gross_failure_free
+
+    samples, _ = _blind_samples(rng)
+    keep = gross_failure_free(samples, 6.0)
+    assert sorted(np.nonzero(~keep)[0]) == [17, 90, 233, 311]
+    assert gross_failure_free(samples, 1.0).sum() < 0.9 * len(samples)  # a tight screen drops ordinary windows too
+    flat = samples.subset(np.arange(50))
+    flat.xi_target[:, 3] = 0.0  # a component that never varies screens nothing
+    assert gross_failure_free(flat, 6.0).sum() >= 48
+    for k in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="k > 0"):
+            gross_failure_free(samples, k)
+
+
+def test_trim_keeps_the_linear_fit_off_the_gross_failures(rng):
+    from dpclite.learning.baselines import LinearCorrector
+    from dpclite.learning.train import TrainConfig, training_samples
+
+    samples, A = _blind_samples(rng)
+
+    class One:  # a loaded sequence whose windows are these samples
+        def samples(self, dps, windows):
+            return samples
+
+    plain = training_samples([One()], TrainConfig(model="linear"))
+    trimmed = training_samples([One()], TrainConfig(model="linear", trim=6.0))
+    assert len(plain) == 400 and len(trimmed) == 396
+    X = LinearCorrector.design(trimmed.xi_vo)  # the ordinary windows
+    err = {name: np.abs(X @ (LinearCorrector().fit(s).A - A)).max() for name, s in (("plain", plain), ("trimmed", trimmed))}
+    assert err["trimmed"] < 1e-3 and err["plain"] > 5 * err["trimmed"], err
+
+
+def test_trim_is_part_of_a_models_key_only_when_set(tiny_world):
+    from dataclasses import asdict
+
+    from dpclite import experiment
+    from dpclite.cache import dataset_files, fingerprint
+
+    fold = experiment.folds(tiny_world)[0]
+    plain = experiment.train_config("linear", exp="plain", camera="gray")
+    # the key of a model trained before --trim existed: its configuration without the field
+    old = {k: v for k, v in asdict(plain).items() if k != "trim"}
+    key = fingerprint({"kind": "corrector", "config": old, "train": list(fold.train), "val": fold.val},
+                      files=dataset_files(tiny_world, list(fold.train) + [fold.val]), root=tiny_world)
+    assert experiment.corrector_path(tiny_world, fold, plain).name == f"linear-se3-gray-{key[:16]}.pt"
+    trimmed = experiment.train_config("linear", exp="plain", camera="gray", trim=5.0)
+    assert experiment.corrector_path(tiny_world, fold, trimmed) != experiment.corrector_path(tiny_world, fold, plain)
+
+
+def test_train_trim_from_the_command_line(tiny_world, tmp_path, capsys, monkeypatch):
+    from dpclite.__main__ import main
+    from dpclite.learning.train import load_checkpoint
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    base = ["train", "--data", str(tiny_world), "--train", "00", "01", "--val", "02", "--model", "linear"]
+    assert main(base + ["--out", str(tmp_path / "all.pt")]) == 0
+    assert main(base + ["--trim", "2", "--out", str(tmp_path / "trim.pt")]) == 0
+    every, screened = load_checkpoint(tmp_path / "all.pt"), load_checkpoint(tmp_path / "trim.pt")
+    assert screened["config"]["trim"] == 2.0 and every["config"]["trim"] is None
+    assert screened["n_train"] < every["n_train"]
+    capsys.readouterr()
+    assert main(base + ["--trim", "0", "--out", str(tmp_path / "bad.pt")]) == 2
+    assert "--trim" in capsys.readouterr().err

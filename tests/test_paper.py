@@ -117,6 +117,8 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys):
     for argv, needle in ((["--kitti", str(tmp_path / "nowhere")], "nowhere"),
                          (["--kitti", str(tmp_path), "--epochs", "0"], "--epochs"),
                          (["--kitti", str(tmp_path), "--max-samples", "0"], "--max-samples"),
+                         (["--kitti", str(tmp_path), "--trim", "0"], "--trim"),
+                         (["--kitti", str(tmp_path), "--trim", "nan"], "--trim"),
                          (["--kitti", str(tmp_path), "--out", str(tmp_path / "file")], "file")):  # last --out wins
         assert main(["paper", "--out", str(tmp_path / "results"), *argv]) == 2, argv
         last = capsys.readouterr().err.strip().splitlines()[-1]
@@ -169,6 +171,21 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     # the camera and Sigma_v it used, said in words; the command names the camera it resolved to
     assert "--camera gray" in readme and "the gray pair" in readme
     assert "`--sigma-v training`, the spread of the VO's frame-to-frame errors on the training sequences" in readme
+    assert "trained on every training window (as the paper)" in readme and "--trim" not in readme
+
+
+def test_the_command_and_readme_name_the_gross_failure_screen():
+    import argparse
+
+    from dpclite import paper
+
+    parser = argparse.ArgumentParser()
+    paper.add_arguments(parser)
+    args = parser.parse_args(["--trim", "5", "--scale", "small"])
+    args.epochs, args.camera = 4, "gray"
+    assert "--trim 5" in paper.command(args)
+    args.trim = None
+    assert "--trim" not in paper.command(args)
 
 
 def test_share_removed_is_against_the_svo_row_and_the_papers_means_are_its_claims():

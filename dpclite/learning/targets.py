@@ -57,6 +57,30 @@ class CorrectionSamples:
                                     for k in CorrectionSamples.__dataclass_fields__})
 
 
+ROBUST_SIGMA = 1.4826  # a normal distribution's standard deviation over its median absolute deviation
+
+
+def gross_failure_free(samples: "CorrectionSamples", k: float) -> np.ndarray:
+    """Mask of the samples whose target ``log(T*)`` lies within ``k`` robust standard deviations
+    (1.4826 x the median absolute deviation) of the median target in every component.
+
+    Beyond the paper. The few windows where the VO failed grossly have targets many times larger
+    than the rest; squared losses (the least squares of ``linear``, eqs. 2-3 weighted by the
+    covariance of eqs. 5-6, itself inflated by them) then follow those few windows. Screening them
+    out of the *training* set lets a corrector learn the VO's systematic error; validation and test
+    windows are never screened.
+    """
+    if not (np.isfinite(k) and k > 0):
+        raise ValueError(f"the gross-failure screen needs k > 0 robust standard deviations, got {k!r}")
+    y = np.asarray(samples.xi_target, dtype=np.float64)
+    if len(y) == 0:
+        return np.zeros(0, dtype=bool)
+    med = np.median(y, axis=0)
+    spread = ROBUST_SIGMA * np.median(np.abs(y - med), axis=0)
+    spread = np.where(spread > 0, spread, np.finfo(float).tiny)  # a component that never varies screens nothing
+    return (np.abs(y - med) <= k * spread).all(axis=1)
+
+
 def window_starts(n_frames: int, dp: int, windows: str = "all") -> np.ndarray:
     """Start frames of the windows of ``dp`` frames in an ``n_frames`` sequence.
 

@@ -54,6 +54,8 @@ class TrainConfig:
     weight_decay: float = 0.0
     max_samples_per_epoch: int | None = None
     augment: str = "none"              # none | mirror (each training sample also seen by the mirrored rig)
+    trim: float | None = None          # beyond the paper: train without the windows of gross VO failures,
+                                       # targets beyond this many robust std devs (targets.gross_failure_free)
     extra: dict = field(default_factory=dict)
 
     def resolved_val_dp(self) -> int:
@@ -146,12 +148,23 @@ def fit_blind(kind: str, train_samples, config: TrainConfig, val_samples=None) -
                 covariance=target_covariance(train_samples).tolist())
 
 
+def training_samples(train_data: list, config: TrainConfig):
+    """Every window of ``config.dps`` of the training sequences (eq. 1's targets), less those of gross VO
+    failures when ``config.trim`` is set (:func:`dpclite.learning.targets.gross_failure_free`)."""
+    from dpclite.learning.targets import CorrectionSamples, gross_failure_free
+
+    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
+    if config.trim is None:
+        return train
+    return train.subset(gross_failure_free(train, float(config.trim)))
+
+
 def fit_blind_from_data(train_data: list, val_data: list, config: TrainConfig) -> dict:
     """Fit ``config.model`` (``constant`` or ``linear``) on loaded sequences: the checkpoint payload,
     with the validation residual covariance (Sigma_c) and the VO's training error spread (Sigma_v)."""
     from dpclite.learning.targets import CorrectionSamples
 
-    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
+    train = training_samples(train_data, config)
     val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping") for d in val_data])
     payload = fit_blind(config.model, train, config, val)
     payload["vo_error_covariance"] = vo_error_covariance(train_data)
@@ -190,7 +203,7 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
     mono = target != "pose"  # the paper's rotation and yaw variants see the left images only
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    train = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train_data])
+    train = training_samples(train_data, config)
     val = CorrectionSamples.concatenate([d.samples((config.resolved_val_dp(),), "nonoverlapping") for d in val_data])
     if len(train) < 8 or len(val) < 1:
         raise TrainingError(f"too few samples: {len(train)} for training, {len(val)} for validation "
@@ -337,6 +350,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "flipped, motion and target mirrored); doubles an epoch")
     parser.add_argument("--max-samples", type=int, default=None, metavar="N",
                         help="at most N training windows per epoch (a fresh random draw each epoch; default all)")
+    parser.add_argument("--trim", type=float, default=None, metavar="K",
+                        help="beyond the paper: leave out of training the windows of gross VO failures, whose target "
+                             "lies more than K robust standard deviations from the median in a component "
+                             "(default: keep every window, as the paper)")
     parser.add_argument("--resume", action="store_true", help="continue the interrupted run of --out")
     parser.add_argument("--out", required=True, type=Path, metavar="MODEL.pt")
 
@@ -348,12 +365,14 @@ def main(args: argparse.Namespace) -> int:
 
     require_positive("--epochs", args.epochs)
     require_positive("--max-samples", args.max_samples)
+    if args.trim is not None and not (np.isfinite(args.trim) and args.trim > 0):
+        raise ValueError(f"--trim must be a positive number of robust standard deviations, got {args.trim}")
     if any(dp < 1 for dp in args.dp):
         raise ValueError(f"--dp values must be >= 1, got {args.dp}")
     epochs = args.epochs or (30 if paths.is_full_scale() else 8)
     config = TrainConfig(model=args.model, loss=args.loss, dps=tuple(args.dp), val_dp=args.val_dp, preset=args.preset,
                          epochs=epochs, batch_size=args.batch_size, lr=args.lr, camera=args.camera, seed=args.seed,
-                         augment=args.augment, max_samples_per_epoch=args.max_samples,
+                         augment=args.augment, max_samples_per_epoch=args.max_samples, trim=args.trim,
                          size=None if args.size is None else parse_hw(args.size))
     t0 = time.perf_counter()
     payload = train_from_data(args.data, args.train, [args.val], config, out=args.out, resume=args.resume,
