@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import re
 
 EXIT_BAD_INPUT = 2
@@ -68,3 +69,9 @@ def require_positive(flag: str, value: int | None) -> None:
     """A one-line ValueError naming ``flag`` when ``value`` is given and below 1."""
     if value is not None and value < 1:
         raise ValueError(f"{flag} must be >= 1, got {value}")
+
+
+def require_trim(value: float | None) -> None:
+    """A one-line ValueError when ``--trim`` (robust standard deviations) is given and not a positive number."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ValueError(f"--trim must be a positive number of robust standard deviations, got {value}")

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import shlex
@@ -41,7 +40,7 @@ import time
 from pathlib import Path
 
 from dpclite import experiment, paths
-from dpclite.cli import require_positive
+from dpclite.cli import require_positive, require_trim
 
 # name -> (TrainConfig.model, TrainConfig.loss)
 CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
@@ -344,8 +343,7 @@ def main(args: argparse.Namespace) -> int:
         args.epochs = experiment.EPOCHS[args.scale]
     require_positive("--epochs", args.epochs)
     require_positive("--max-samples", args.max_samples)
-    if args.trim is not None and not (math.isfinite(args.trim) and args.trim > 0):
-        raise ValueError(f"--trim must be a positive number of robust standard deviations, got {args.trim}")
+    require_trim(args.trim)
     if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
         args.kitti = paths.kitti_root()
     args.preset = experiment.network_preset(args.scale)

@@ -360,13 +360,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from dpclite import paths
-    from dpclite.cli import require_positive
+    from dpclite.cli import require_positive, require_trim
     from dpclite.learning.images import parse_hw
 
     require_positive("--epochs", args.epochs)
     require_positive("--max-samples", args.max_samples)
-    if args.trim is not None and not (np.isfinite(args.trim) and args.trim > 0):
-        raise ValueError(f"--trim must be a positive number of robust standard deviations, got {args.trim}")
+    require_trim(args.trim)
     if any(dp < 1 for dp in args.dp):
         raise ValueError(f"--dp values must be >= 1, got {args.dp}")
     epochs = args.epochs or (30 if paths.is_full_scale() else 8)
