@@ -20,6 +20,7 @@ that they agree and a change of world is one edit:
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,28 +69,38 @@ def distorted_root(root: Path) -> Path:
     return distort_dataset(root, root.parent / f"{root.name}-distorted")
 
 
-def folds(root: Path, test: str | None = None) -> list[Fold]:
-    """The experiment's folds on the sequences of ``root``.
+def folds(root: Path, test: str | Sequence[str] | None = None) -> list[Fold]:
+    """The experiment's folds on the sequences of ``root``: one per test sequence.
 
-    A KITTI download (it has the paper's test sequences 00, 02 and 05 among eight or more
-    sequences): one fold per test sequence, validation the next sequence, training the
-    other residential ones. A smaller dataset (the synthetic world, a subsample): one fold
-    with the last sequence for test, the one before for validation, the rest for training.
+    ``test``: the test sequence(s), each in its own fold (default: the paper's 00, 02 and 05 on
+    a KITTI download, the last sequence otherwise). On a KITTI download (it has the paper's
+    residential sequences :data:`PAPER_SEQUENCES`) a test sequence is one of those, validation
+    the next of them, training the others. On a smaller dataset (the synthetic world, a
+    subsample) validation is the sequence before the test one (cyclic: the last before the
+    first), training the rest. Unknown or repeated test sequences raise ValueError.
     """
     from dpclite.datasets.kitti import list_sequences
 
     seqs = list_sequences(root)
     if len(seqs) < 3:
         raise ValueError(f"{root}: {len(seqs)} sequence(s); the experiment needs at least 3 (train, validation, test)")
-    if set(PAPER_SEQUENCES) <= set(seqs):
-        out = []
-        for t in PAPER_TEST if test is None else (test,):
-            k = PAPER_SEQUENCES.index(t)
-            val = PAPER_SEQUENCES[(k + 1) % len(PAPER_SEQUENCES)]  # each fold on its own: 02 validates fold 00
-            train = tuple(s for s in PAPER_SEQUENCES if s not in (t, val))
-            out.append(Fold(train, val, (t,)))
-        return out
-    return [Fold(tuple(seqs[:-2]), seqs[-2], (seqs[-1],))]
+    kitti = set(PAPER_SEQUENCES) <= set(seqs)
+    pool = PAPER_SEQUENCES if kitti else tuple(seqs)
+    tests = (PAPER_TEST if kitti else (seqs[-1],)) if test is None else ((test,) if isinstance(test, str) else tuple(test))
+    if not tests:
+        raise ValueError(f"{root}: the experiment needs at least one test sequence")
+    for t in tests:
+        if tests.count(t) > 1:
+            raise ValueError(f"{root}: test sequence {t} given twice")
+        if t not in pool:
+            what = "the paper's residential sequences" if kitti else "its sequences"
+            raise ValueError(f"{root}: no test sequence {t} among {what} ({', '.join(pool)})")
+    out = []
+    for t in tests:
+        k = pool.index(t)
+        val = pool[(k + 1) % len(pool)] if kitti else pool[k - 1]  # KITTI: 02 validates fold 00, as before
+        out.append(Fold(tuple(s for s in pool if s not in (t, val)), val, (t,)))
+    return out
 
 
 def network_preset(scale: str | None = None) -> str:

@@ -135,7 +135,7 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
     camera = args.camera  # resolved once by main (_camera): the distorted copy has the same cameras
     size = PRESETS[args.preset].input_size
     out = {}
-    for fold in experiment.folds(root):
+    for fold in experiment.folds(root, args.test):
         fold_name = "test-" + "-".join(fold.test)
         # every sequence of the fold at once, so that the S-VO runs not yet cached run side by side (training
         # then reads them from the cache); the experiment keeps the test sequences
@@ -277,13 +277,15 @@ def command(args) -> str:
         parts += ["--max-samples", str(args.max_samples)]
     if args.trim is not None:
         parts += ["--trim", f"{args.trim:g}"]
+    if getattr(args, "test", None):
+        parts += ["--test", *args.test]
     if args.kitti is not None:
         parts += ["--kitti", str(args.kitti)]
     env = " ".join(f"{k}={shlex.quote(os.environ[k])}" for k in ("DPCLITE_DATA",) if os.environ.get(k))
     return (env + " " if env else "") + shlex.join(parts)
 
 
-def readme(args, source: str, log: Stages, status: dict, total_s: float) -> str:
+def readme(args, source: str, log: Stages, status: dict, total_s: float, folds=()) -> str:
     per_stage: dict[str, float] = {}
     for stage, _, dt in log.done:
         per_stage[stage] = per_stage.get(stage, 0.0) + dt
@@ -302,6 +304,8 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float) -> str:
              + ("Every corrector was trained on every training window (as the paper)." if args.trim is None else
                 f"Every corrector was trained without the windows of gross VO failures (`--trim {args.trim:g}`: "
                 "targets more than that many robust standard deviations from the median)."), "",
+             "## Folds", "", "| test | validation | training |", "|---|---|---|",
+             *(f"| {', '.join(f.test)} | {f.val} | {', '.join(f.train)} |" for f in folds), "",
              "## Time per stage", "", "| stage | seconds |", "|---|---:|",
              *(f"| {s} | {t:.1f} |" for s, t in per_stage.items()), "",
              "## Every step", "", "| stage | what | seconds |", "|---|---|---:|",
@@ -331,6 +335,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trim", type=float, default=None, metavar="K",
                         help="beyond the paper: every corrector trained without the windows of gross VO failures "
                              "(as python -m dpclite train --trim; default: every window, as the paper)")
+    parser.add_argument("--test", nargs="+", default=None, metavar="NN",
+                        help="test sequences, each in its own fold (validation: on KITTI the next of the paper's "
+                             "residential sequences, otherwise the sequence before; training the rest). Default: "
+                             "00 02 05 on KITTI (the paper's), the last sequence otherwise")
     parser.add_argument("--max-samples", type=int, default=None, metavar="N",
                         help="at most N training windows per epoch (a fresh random draw each epoch; default "
                              "dpclite.experiment.MAX_SAMPLES: 3000 small, all full)")
@@ -352,6 +360,10 @@ def main(args: argparse.Namespace) -> int:
         raise FileExistsError(f"--out {out}: exists and is not a folder")
     log, status = Stages(), {}
     root, source = log.run("dataset", "the dataset", lambda: _dataset(args.kitti, args.scale))
+    try:  # the folds, checked before anything is written
+        folds = experiment.folds(root, args.test)
+    except ValueError as e:
+        raise ValueError(f"--test {' '.join(args.test)}: {e}" if args.test else str(e)) from None
     out.mkdir(parents=True, exist_ok=True)
     from dpclite.datasets.kitti import list_sequences
 
@@ -376,7 +388,7 @@ def main(args: argparse.Namespace) -> int:
         (out / "removed.md").write_text(tab.removed_markdown(doc_dict))
     log.run("tables", f"{', '.join(tables)} into {out}", write_tables)
     figures(results, doc_dict, out, log)
-    (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0))
+    (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0, folds))
     print(f"paper: wrote {out}/table1.md, table2.md, tables.json, removed.md, figure5-7.png, removed.png and README.md "
           f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return 0
@@ -385,7 +397,7 @@ def main(args: argparse.Namespace) -> int:
 def run(out: Path | str = "results", **options) -> Path:
     """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
     command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
-    ``seed``, ``augment``, ``max_samples``, ``trim``); the output folder is returned."""
+    ``seed``, ``augment``, ``max_samples``, ``trim``, ``test``); the output folder is returned."""
     parser = argparse.ArgumentParser(prog="dpclite paper")
     add_arguments(parser)
     args = parser.parse_args([])

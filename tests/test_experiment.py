@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -93,3 +95,30 @@ def test_an_interrupted_training_is_resumed_not_taken_as_done(tiny_world, tmp_pa
     assert not last.exists() and done["epoch"] == 2 and "vo_error_covariance" in done
     said.clear()
     assert experiment.trained_corrector(tiny_world, fold, cfg, progress=said.append) == path and not said
+
+
+def _layout(root: Path, ids) -> Path:
+    for s in ids:
+        (root / "sequences" / s).mkdir(parents=True)
+    return root
+
+
+def test_folds_one_per_chosen_test_sequence(tmp_path):
+    world = _layout(tmp_path / "world", ["00", "01", "02", "03"])
+    Fold = experiment.Fold
+    # default: one fold, the last sequence for test, the one before it for validation
+    assert experiment.folds(world) == [Fold(("00", "01"), "02", ("03",))]
+    assert experiment.folds(world, ["03"]) == experiment.folds(world) == experiment.folds(world, "03")
+    # each chosen test sequence its own fold: validation the sequence before it (cyclic), training the rest
+    assert experiment.folds(world, ["00", "02"]) == [Fold(("01", "02"), "03", ("00",)),
+                                                     Fold(("00", "03"), "01", ("02",))]
+    for bad, needle in ((["04"], "04"), (["01", "01"], "twice"), ([], "at least one")):
+        with pytest.raises(ValueError, match=needle):
+            experiment.folds(world, bad)
+    # a KITTI download: any of the paper's residential sequences, validation the next one of them
+    kitti = _layout(tmp_path / "kitti", [f"{k:02d}" for k in range(11)])
+    assert [f.test for f in experiment.folds(kitti)] == [("00",), ("02",), ("05",)]
+    f08 = experiment.folds(kitti, ["08"])[0]
+    assert f08.val == "09" and set(f08.train) == set(experiment.PAPER_SEQUENCES) - {"08", "09"}
+    with pytest.raises(ValueError, match="01"):
+        experiment.folds(kitti, ["01"])  # not one of the residential sequences the paper keeps

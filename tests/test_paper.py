@@ -172,6 +172,7 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     assert "--camera gray" in readme and "the gray pair" in readme
     assert "`--sigma-v training`, the spread of the VO's frame-to-frame errors on the training sequences" in readme
     assert "trained on every training window (as the paper)" in readme and "--trim" not in readme
+    assert "| 02 | 01 | 00 |" in readme  # the fold: test, validation, training
 
 
 def test_the_command_and_readme_name_the_gross_failure_screen():
@@ -245,3 +246,38 @@ def test_the_camera_defaults_to_colour_only_where_every_sequence_has_it(tiny_wor
     assert paper._camera(tiny_world_with_colour, None, quiet) == "colour"
     assert paper._camera(tiny_world_with_colour, "gray", quiet) == "gray"
     assert quiet.stream.getvalue() == ""
+
+
+def test_removed_has_the_mean_over_the_test_sequences_beside_the_papers_mean():
+    one = json.loads(tables.tables_json({"table1": _table(kitti=False)}))["table1"]
+    two = json.loads(tables.tables_json({"table1": _table(kitti=False, seq="05")}))["table1"]
+    for i, row in enumerate(two["sequences"]["05"]["rows"].values()):  # 05: row i has 1 + i/2 times the S-VO's m-ATE
+        row["m_ate_trans_m"] = 1.5 * (1 + 0.5 * i)
+    both = dict(one, sequences={**one["sequences"], **two["sequences"]})
+    mean = tables.removed_mean(both)
+    # constant/posegraph (row 1): -100 % on 02, -50 % on 05; segment errors undefined on both
+    assert mean["constant/posegraph"]["m_ate_trans_m"] == -75.0
+    assert math.isnan(mean["constant/posegraph"]["seg_trans_pct"])
+    md = tables.removed_markdown({"table1": both})
+    assert "| mean of 2 (02, 05) | blind: Constant | -75 | — |" in md
+    assert "mean of" not in tables.removed_markdown({"table1": one})  # one test sequence: no mean row
+
+
+def test_test_sequences_are_chosen_by_name_and_checked_before_any_work(tiny_world, tmp_path, monkeypatch, capsys):
+    import argparse
+
+    from dpclite.__main__ import main
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    for bad, needle in ((["07"], "07"), (["01", "01"], "twice")):
+        assert main(["paper", "--kitti", str(tiny_world), "--out", str(tmp_path / "r"), "--test", *bad]) == 2
+        last = capsys.readouterr().err.strip().splitlines()[-1]
+        assert last.startswith("dpclite paper: error") and "--test" in last and needle in last, last
+    assert not (tmp_path / "r").exists() and not (tmp_path / "data" / "models").exists()
+    parser = argparse.ArgumentParser()
+    paper.add_arguments(parser)
+    args = parser.parse_args(["--test", "01", "03", "--scale", "small"])
+    args.epochs, args.camera = 4, "gray"
+    assert "--test 01 03" in paper.command(args)
+    args.test = None
+    assert "--test" not in paper.command(args)

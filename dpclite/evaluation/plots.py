@@ -138,13 +138,6 @@ def worst_frames_figure(rows: list[dict], title: str = "Where the S-VO errs most
     return fig
 
 
-def _finite_mean(values) -> float:
-    """The mean of the finite values (NaN when there is none: a test sequence too short for a segment)."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    return float(v.mean()) if v.size else float("nan")
-
-
 def removed_figure(tables_doc: dict, title: str = "Share of the S-VO's segment error removed"):
     """Bars: per table of ``tables.json`` (``tables_doc``) and segment error (translation, rotation),
     the share each fused correction removed (mean over the test sequences, eq. 32; negative: worse);
@@ -158,9 +151,9 @@ def removed_figure(tables_doc: dict, title: str = "Share of the S-VO's segment e
     fig, axes = plt.subplots(len(keys), 2, figsize=(11, 3.4 * len(keys)), squeeze=False)
     for row, key in zip(axes, keys):
         table = tables_doc[key]
-        got = tab.removed(table)
+        got = tab.removed_mean(table)
         for ax, col, label in zip(row, ("seg_trans_pct", "seg_rot_millideg_per_m"), ("translation", "rotation")):
-            mean = [_finite_mean([got[s].get(f"{n}/posegraph", {}).get(col, np.nan) for s in got]) for n in names]
+            mean = [got.get(f"{n}/posegraph", {}).get(col, np.nan) for n in names]
             x = np.arange(len(names))
             ax.bar(x, mean, color=["C7", "C7", "C0", "C1", "C2", "C4", "C3"][: len(names)])
             ref = [(tab.paper_removed_mean(key, n) or {}).get(col, np.nan) for n in names]
