@@ -1,7 +1,8 @@
 """``python -m dpclite paper``: the paper's two experiments in one command (Tables I-II, figures 5-7).
 
 For each experiment of :mod:`dpclite.experiment` (``plain``: the dataset; ``distorted``: its
-radially distorted copy, eq. 29) and each of its folds:
+radially distorted copy, eq. 29) and each of its folds (one per test sequence, ``--test``;
+:func:`dpclite.experiment.folds`):
 
 1. the S-VO and the network's resized frames of every sequence (cached by ``load_sequence``);
 2. the correctors, trained on the fold's training sequences at the experiment's dp (3 4 5,
