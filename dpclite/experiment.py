@@ -73,7 +73,7 @@ def folds(root: Path, test: str | Sequence[str] | None = None) -> list[Fold]:
     """The experiment's folds on the sequences of ``root``: one per test sequence.
 
     ``test``: the test sequence(s), each in its own fold (default: the paper's 00, 02 and 05 on
-    a KITTI download, the last sequence otherwise). On a KITTI download (it has the paper's
+    a KITTI download, the last sequence otherwise; ``"all"``: every sequence once, leave-one-out). On a KITTI download (it has the paper's
     residential sequences :data:`PAPER_SEQUENCES`) a test sequence is one of those, validation
     the next of them, training the others. On a smaller dataset (the synthetic world, a
     subsample) validation is the sequence before the test one (cyclic: the last before the
@@ -87,8 +87,12 @@ def folds(root: Path, test: str | Sequence[str] | None = None) -> list[Fold]:
     kitti = set(PAPER_SEQUENCES) <= set(seqs)
     pool = PAPER_SEQUENCES if kitti else tuple(seqs)
     tests = (PAPER_TEST if kitti else (seqs[-1],)) if test is None else ((test,) if isinstance(test, str) else tuple(test))
+    if tests == ("all",):
+        tests = pool
     if not tests:
         raise ValueError(f"{root}: the experiment needs at least one test sequence")
+    if "all" in tests:
+        raise ValueError(f"{root}: test sequences {' '.join(tests)}: 'all' stands alone (every sequence once)")
     for t in tests:
         if tests.count(t) > 1:
             raise ValueError(f"{root}: test sequence {t} given twice")

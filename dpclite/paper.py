@@ -338,8 +338,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(as python -m dpclite train --trim; default: every window, as the paper)")
     parser.add_argument("--test", nargs="+", default=None, metavar="NN",
                         help="test sequences, each in its own fold (validation: on KITTI the next of the paper's "
-                             "residential sequences, otherwise the sequence before; training the rest). Default: "
-                             "00 02 05 on KITTI (the paper's), the last sequence otherwise")
+                             "residential sequences, otherwise the sequence before; training the rest); 'all': every "
+                             "sequence once. Default: 00 02 05 on KITTI (the paper's), the last sequence otherwise")
     parser.add_argument("--max-samples", type=int, default=None, metavar="N",
                         help="at most N training windows per epoch (a fresh random draw each epoch; default "
                              "dpclite.experiment.MAX_SAMPLES: 3000 small, all full)")

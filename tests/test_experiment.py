@@ -112,7 +112,10 @@ def test_folds_one_per_chosen_test_sequence(tmp_path):
     # each chosen test sequence its own fold: validation the sequence before it (cyclic), training the rest
     assert experiment.folds(world, ["00", "02"]) == [Fold(("01", "02"), "03", ("00",)),
                                                      Fold(("00", "03"), "01", ("02",))]
-    for bad, needle in ((["04"], "04"), (["01", "01"], "twice"), ([], "at least one")):
+    # "all": every sequence the test sequence once (leave-one-out)
+    assert [f.test for f in experiment.folds(world, "all")] == [("00",), ("01",), ("02",), ("03",)]
+    assert experiment.folds(world, ["all"]) == experiment.folds(world, "all")
+    for bad, needle in ((["04"], "04"), (["01", "01"], "twice"), ([], "at least one"), (["all", "01"], "all")):
         with pytest.raises(ValueError, match=needle):
             experiment.folds(world, bad)
     # a KITTI download: any of the paper's residential sequences, validation the next one of them
@@ -122,3 +125,4 @@ def test_folds_one_per_chosen_test_sequence(tmp_path):
     assert f08.val == "09" and set(f08.train) == set(experiment.PAPER_SEQUENCES) - {"08", "09"}
     with pytest.raises(ValueError, match="01"):
         experiment.folds(kitti, ["01"])  # not one of the residential sequences the paper keeps
+    assert [f.test[0] for f in experiment.folds(kitti, "all")] == list(experiment.PAPER_SEQUENCES)
