@@ -125,8 +125,9 @@ def _sigma_v_mode(data, wanted: str) -> str:
     return "training" if wanted == "training" or data.vo_covariances is None else "vo"
 
 
-def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dict:
-    """Every fold of ``exp``: ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``."""
+def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict) -> dict:
+    """Every fold of ``exp`` (``folds``: :func:`dpclite.experiment.folds`, the same sequence ids in both
+    experiments): ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``."""
     from dpclite.learning.correct import apply_corrections, correct_sequence, fusion_covariances
     from dpclite.learning.dataset import load_sequences
     from dpclite.learning.dpcnet import PRESETS
@@ -136,7 +137,7 @@ def run_experiment(exp: str, root: Path, args, log: Stages, status: dict) -> dic
     camera = args.camera  # resolved once by main (_camera): the distorted copy has the same cameras
     size = PRESETS[args.preset].input_size
     out = {}
-    for fold in experiment.folds(root, args.test):
+    for fold in folds:
         fold_name = "test-" + "-".join(fold.test)
         # every sequence of the fold at once, so that the S-VO runs not yet cached run side by side (training
         # then reads them from the cache); the experiment keeps the test sequences
@@ -278,7 +279,7 @@ def command(args) -> str:
         parts += ["--max-samples", str(args.max_samples)]
     if args.trim is not None:
         parts += ["--trim", f"{args.trim:g}"]
-    if getattr(args, "test", None):
+    if args.test:
         parts += ["--test", *args.test]
     if args.kitti is not None:
         parts += ["--kitti", str(args.kitti)]
@@ -286,7 +287,7 @@ def command(args) -> str:
     return (env + " " if env else "") + shlex.join(parts)
 
 
-def readme(args, source: str, log: Stages, status: dict, total_s: float, folds=()) -> str:
+def readme(args, source: str, log: Stages, status: dict, total_s: float, folds) -> str:
     per_stage: dict[str, float] = {}
     for stage, _, dt in log.done:
         per_stage[stage] = per_stage.get(stage, 0.0) + dt
@@ -364,7 +365,9 @@ def main(args: argparse.Namespace) -> int:
     try:  # the folds, checked before anything is written
         folds = experiment.folds(root, args.test)
     except ValueError as e:
-        raise ValueError(f"--test {' '.join(args.test)}: {e}" if args.test else str(e)) from None
+        if not args.test:
+            raise
+        raise ValueError(f"--test {' '.join(args.test)}: {e}") from None
     out.mkdir(parents=True, exist_ok=True)
     from dpclite.datasets.kitti import list_sequences
 
@@ -373,7 +376,7 @@ def main(args: argparse.Namespace) -> int:
     roots = {"plain": root,
              "distorted": log.run("distort", f"the distorted copy of {root} (eq. 29, cached)",
                                   lambda: experiment.distorted_root(root))}
-    results = {exp: run_experiment(exp, r, args, log, status) for exp, r in roots.items()}
+    results = {exp: run_experiment(exp, r, folds, args, log, status) for exp, r in roots.items()}
     scores = {exp: score(r, log) for exp, r in results.items()}
     from dpclite.evaluation import tables as tab
 

@@ -86,7 +86,7 @@ def mean_errors(per_seq: dict[str, dict]) -> dict:
     out = {}
     for k in SCALARS:
         vals = [v[k] for v in per_seq.values()]
-        out[k] = float(np.sum(vals)) if k == "length_m" else _finite_mean(vals)
+        out[k] = float(np.sum(vals)) if k == "length_m" else metrics.finite_mean(vals)
     out["n_sequences"] = len(per_seq)
     return out
 
@@ -196,15 +196,9 @@ def blind_corrections(root, train, test, dps=(3, 4, 5), test_dp: int = 4, camera
                                       "rot_pct": _reduction(rows["svo"]["seg_rot_millideg_per_m"],
                                                             rows[name]["seg_rot_millideg_per_m"])}
                                for name in models}
-    out["mean_reduction"] = {name: {k: _finite_mean([out["reduction"][s][name][k] for s in test])
+    out["mean_reduction"] = {name: {k: metrics.finite_mean([out["reduction"][s][name][k] for s in test])
                                     for k in ("trans_pct", "rot_pct")} for name in models}
     return out
-
-
-def _finite_mean(values) -> float:
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    return float(v.mean()) if v.size else math.nan
 
 
 def _scalar_errors(est, gt) -> dict:

@@ -139,6 +139,13 @@ def m_ate(est, gt) -> tuple[float, float]:
     return float(trans[1:].mean()), float(rot[1:].mean())
 
 
+def finite_mean(values) -> float:
+    """The mean of the finite ``values``; NaN when there is none (e.g. no segment fits a short sequence)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
+
+
 # --------------------------------------------------------------------------- segments
 def check_step(step) -> int:
     """``step`` as a positive int; ValueError (one line) for anything else (0, -3, 2.5, True)."""

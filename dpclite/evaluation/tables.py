@@ -254,15 +254,12 @@ def removed(table: dict) -> dict:
 def removed_mean(table: dict) -> dict:
     """The mean over a table's test sequences of :func:`removed`: ``{row_key: {column: %}}``, the finite
     values only (NaN where no sequence has one): what the paper's means over 00, 02 and 05 compare with."""
+    from dpclite.evaluation.metrics import finite_mean
+
     got = removed(table)
     keys = dict.fromkeys(k for rows in got.values() for k in rows)
-    out = {}
-    for key in keys:
-        out[key] = {}
-        for col in COLUMNS:
-            v = [rows[key][col] for rows in got.values() if key in rows and math.isfinite(rows[key][col])]
-            out[key][col] = sum(v) / len(v) if v else math.nan
-    return out
+    return {key: {col: finite_mean([rows[key][col] for rows in got.values() if key in rows]) for col in COLUMNS}
+            for key in keys}
 
 
 def _pct(value: float) -> str:
@@ -282,12 +279,11 @@ def removed_markdown(tables: dict) -> str:
                   "| Sequence | Correction | m-ATE trans. | Seg. trans. | Seg. rot. | unfused: Seg. trans. | "
                   "unfused: Seg. rot. | Paper: Seg. trans. | Paper: Seg. rot. |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-        per_seq = removed(table)
-        if len(per_seq) > 1:  # the mean first: what the paper's column compares with
-            names = ", ".join(table["sequences"][s]["label"] for s in per_seq)
-            per_seq = {"mean": removed_mean(table), **per_seq}
-        for seq_id, rows in per_seq.items():
-            label = f"mean of {len(per_seq) - 1} ({names})" if seq_id == "mean" else table["sequences"][seq_id]["label"]
+        blocks = [(table["sequences"][s]["label"], rows) for s, rows in removed(table).items()]
+        if len(blocks) > 1:  # the mean first: what the paper's column compares with
+            names = ", ".join(label for label, _ in blocks)
+            blocks.insert(0, (f"mean of {len(blocks)} ({names})", removed_mean(table)))
+        for label, rows in blocks:
             for name in CORRECTED:
                 fused, unfused = rows.get(f"{name}/posegraph"), rows.get(f"{name}/none")
                 if fused is None:
