@@ -36,8 +36,10 @@ def test_clean_parameters_are_the_old_ones():
 def test_presets_and_effect_groups():
     kitti_p = scale_params("small", "kitti")
     assert kitti_p.n_sequences >= 6 and not kitti_p.colour
-    assert set(fx.effects_on(kitti_p)) == set(fx.CLEAN) - {"bump_rad"}  # every effect is in the mix (bump_rad at its default)
-    assert {k for g in EFFECT_GROUPS.values() for k in g} == set(fx.CLEAN)
+    # every effect but the later ones is in the mix (bump_rad at its default), and in one ablation group
+    assert set(fx.effects_on(kitti_p)) == set(fx.CLEAN) - {"bump_rad"} - set(fx.NOT_IN_MIX)
+    assert {k for g in EFFECT_GROUPS.values() for k in g} == set(fx.CLEAN) - set(fx.NOT_IN_MIX)
+    assert set(fx.NOT_IN_MIX) <= set(fx.CLEAN)
     traffic_only = SimParams(**{k: v for k, v in effect_params("traffic", "small").items() if k != "preset"})
     assert fx.effects_on(traffic_only) == ["traffic"]
     with pytest.raises(ValueError, match="preset"):
@@ -393,6 +395,73 @@ def test_ego_shadow_darkens_the_ground_only_and_moves_with_the_car():
         fx.sun_direction(np.random.default_rng(0), 95.0)
 
 
+def _ray_hits_quad(x: np.ndarray, d: np.ndarray, O, E1, E2) -> bool:
+    """Does the ray x + s d (s > 0) cross the parallelogram O + a E1 + b E2 (0 <= a, b <= 1)?"""
+    M = np.column_stack([E1, E2, -d])
+    if abs(np.linalg.det(M)) < 1e-12:
+        return False
+    a, b, s = np.linalg.solve(M, x - O)
+    return s > 1e-9 and 0 <= a <= 1 and 0 <= b <= 1
+
+
+def test_scene_shadows_are_where_the_ray_to_the_sun_hits_the_scene(rng):
+    """The exact geometry: a ground point lies in one of the shadow parallelograms exactly when the
+    ray from it towards the sun crosses a quad of the scene (a box and a slanted board here)."""
+    from dpclite.sim_render import QuadBuilder
+    qb = QuadBuilder()
+    qb.box(np.array([3.0, 10.0]), 0.4, 6.0, 4.0, -7.0, 0.0, "facade_brick", np.random.default_rng(0))
+    qb.quad(np.array([-6.0, -2.5, 14.0]), np.array([2.0, 0.0, 1.0]), np.array([0.5, 1.5, -1.0]), (0.0, 0.0, -1.0),
+            "car", np.zeros(2))
+    qb.quad(np.array([-3.0, -0.001, 2.0]), np.array([0.0, 0.0, 3.0]), np.array([0.12, 0.0, 0.0]), (0.0, -1.0, 0.0),
+            "marking", np.zeros(2))  # a road marking: no shadow worth drawing
+    scene = qb.scene()
+    e, az = np.radians(25.0), 0.7
+    sun = np.array([np.cos(e) * np.sin(az), np.sin(e), np.cos(e) * np.cos(az)])
+    quads = fx.scene_shadow_quads(scene, sun)
+    assert len(quads) == len(scene) - 1 and np.allclose(quads[..., 1], 0)
+    inside_any = lambda pt: any(cv2.pointPolygonTest(q[:, [0, 2]].astype(np.float32), (float(pt[0]), float(pt[2])),
+                                                     False) > 0 for q in quads)
+    pts = np.column_stack([rng.uniform(-8, 18, 3000), np.zeros(3000), rng.uniform(0, 26, 3000)])
+    hit = np.array([any(_ray_hits_quad(x, -sun, scene.O[k], scene.E1[k], scene.E2[k]) for k in range(len(scene)))
+                    for x in pts])
+    inside = np.array([inside_any(x) for x in pts])
+    assert hit.sum() > 300 and (~hit).sum() > 300  # both kinds of point are tested
+    assert (hit == inside).mean() > 0.998, np.nonzero(hit != inside)[0][:5]  # only points on an edge may differ
+
+
+def test_scene_shadows_darken_the_ground_only_and_never_twice():
+    cam, T_G_c0, img, iz = _flat_view()
+    e = np.radians(10.0)
+    sun = np.array([0.0, np.sin(e), np.cos(e)])  # from behind the camera
+    # a wall 1 m high, 7 m ahead, across the view: its shadow starts 7 m and ends 7 + 1 / tan(e) m ahead
+    wall = np.array([[[-30.0, 0.0, 7.0], [30.0, 0.0, 7.0], [30.0, -1.0, 7.0], [-30.0, -1.0, 7.0]]])
+    quads = wall + (np.maximum(-wall[..., 1] / sun[1], 0))[..., None] * sun
+    quads[..., 1] = 0
+    T_cam_G = np.linalg.inv(T_G_c0)
+    out = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, darkness=0.4)
+    ratio = out / np.maximum(img.astype(np.float32), 1)
+    fy, cy, cx = cam.K[1, 1], cam.K[1, 2], cam.K[0, 2]
+    row = lambda z: int(cy + fy * 1.65 / z)
+    z_end = 7.0 + 1.0 / np.tan(e)
+    u = int(cx)
+    assert np.allclose(ratio[row(z_end) + 4:row(7.0) - 4, u], 0.6, atol=0.02)  # inside: 40 % less light
+    assert np.allclose(ratio[row(7.0) + 4:, u], 1.0, atol=0.01)  # nearer than the wall: in the sun
+    assert np.allclose(ratio[:row(z_end) - 4, u], 1.0, atol=0.01)  # beyond the shadow (and the sky)
+    closer = iz.copy()
+    closer[row(10.5) - 3:row(10.5) + 3, u - 5:u + 5] *= 1.5  # an object in the shadow keeps its shading
+    out2 = fx.cast_scene_shadows(img, closer, cam.K, T_cam_G, quads, darkness=0.4)
+    np.testing.assert_allclose(out2[row(10.5) - 3:row(10.5) + 3, u - 5:u + 5],
+                               img[row(10.5) - 3:row(10.5) + 3, u - 5:u + 5])
+    # with the car's own shadow too (it reaches 1.4 + 1.45 / tan(e) = 9.6 m ahead, into the wall's):
+    # where both fall, the darker one counts, not their product
+    ego = fx.ego_shadow_polygon(T_G_c0, sun)
+    both = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, darkness=0.4, also=(ego, 0.5))
+    r_ego = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, ego, 0.5) / np.maximum(img.astype(np.float32), 1)
+    r_both = both / np.maximum(img.astype(np.float32), 1)
+    assert r_both[row(8.0), u] == pytest.approx(0.5, abs=0.02) and r_both.min() >= 0.5 - 0.02
+    assert np.allclose(np.minimum(ratio, r_ego), r_both, atol=1e-5)
+
+
 @pytest.mark.slow
 def test_frames_with_the_shadow_are_the_plain_ones_darkened():
     """The sun changes no geometry: with only the shadow on, every pixel is at most as bright as
@@ -408,6 +477,25 @@ def test_frames_with_the_shadow_are_the_plain_ones_darkened():
         for k in (0, 1):
             assert shaded[i][k].dtype == np.uint8 and (shaded[i][k] <= plain[i][k]).all()
     assert (shaded[0][0][-20:].astype(int) < plain[0][0][-20:].astype(int) - 10).mean() > 0.1  # the car is 1.8 m wide
+
+
+@pytest.mark.slow
+def test_frames_with_the_scene_shadows_are_the_plain_ones_darkened():
+    """The scene's shadows change no geometry either: every pixel at most as bright as without them,
+    a good part of the road darker, and none of it without the flag (it is in no preset)."""
+    kw = dict(n_frames=4, colour=False, seed=21, sun_elevation_deg=30.0)
+    plain = dict(iter_frames(SimParams(**kw), 0))
+    shaded = dict(iter_frames(SimParams(**kw, scene_shadow=0.5), 0))
+    darker = []
+    for i in plain:
+        for k in (0, 1):
+            assert shaded[i][k].dtype == np.uint8 and (shaded[i][k] <= plain[i][k]).all()
+            darker.append((shaded[i][k].astype(int) < plain[i][k].astype(int) - 10).mean())
+    assert 0.02 < np.mean(darker) < 0.9
+    assert scale_params("small", "kitti").scene_shadow == 0 and "scene_shadow" not in scale_params("small", "kitti").to_json()
+    assert SimParams(scene_shadow=0.5).to_json()["sun_elevation_deg"] == 15.0  # recorded once it matters
+    with pytest.raises(ValueError, match="scene_shadow"):
+        SimParams(scene_shadow=1.5)
 
 
 def test_glare_peaks_at_the_sun_and_fades_with_the_angle():

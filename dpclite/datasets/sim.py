@@ -110,6 +110,7 @@ class SimParams:
     ego_shadow: float = 0.0  # light taken away in the car's own shadow on the road; 0 = no sun
     sun_elevation_deg: float = 15.0  # the sun's elevation (deg; its azimuth is random per sequence)
     glare: float = 0.0  # lens glare round the sun when it is in view (gray levels at the sun); 0 = none
+    scene_shadow: float = 0.0  # light taken away in the shadows the scene casts on the ground; 0 = none
 
     def __post_init__(self):
         if self.resolution not in RESOLUTIONS:
@@ -151,7 +152,7 @@ class SimParams:
             raise ValueError(f"sun_elevation_deg must be in (0, 90), got {self.sun_elevation_deg}")
         if self.glare < 0:
             raise ValueError(f"glare must be >= 0, got {self.glare}")
-        for name in ("vignetting", "repetitive_fraction", "bland_fraction", "ego_shadow"):
+        for name in ("vignetting", "repetitive_fraction", "bland_fraction", "ego_shadow", "scene_shadow"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.repetitive_fraction + self.bland_fraction > 1:
@@ -271,6 +272,7 @@ class World:
     sun: np.ndarray | None = None  # direction of the sunlight in G (sim_effects.sun_direction); None: no sun
     ego_shadow: float = 0.0  # light taken away in the car's shadow
     glare: float = 0.0  # lens glare at the sun (gray levels)
+    scene_shadow: float = 0.0  # light taken away in the scene's shadows on the ground
 
     def scene_at(self, i: int):
         """The scene at frame ``i``: the static one plus the vehicles there then."""
@@ -335,9 +337,10 @@ def build_world(params: SimParams, index: int) -> World:
     if params.traffic > 0:
         vehicles = make_traffic(np.random.default_rng([params.seed, index, 6]), dr.poses, dr.path, params.traffic)
     sun = None
-    if (params.ego_shadow > 0 or params.glare > 0) and ground_plane:  # (replayed drives: no sun)
+    if (params.ego_shadow > 0 or params.glare > 0 or params.scene_shadow > 0) and ground_plane:  # (replayed drives: no sun)
         sun = fx.sun_direction(np.random.default_rng([params.seed, index, 7]), params.sun_elevation_deg)
-    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles, sun, params.ego_shadow, params.glare)
+    return World(scene, dr, roads, markers, ground_plane, ground_y, vehicles, sun, params.ego_shadow, params.glare,
+                 params.scene_shadow)
 
 
 def _arc_and(path: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -357,17 +360,22 @@ def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: d
     scene = world.scene_at(i)
     shadow = world.sun is not None and world.ego_shadow > 0
     glare = world.sun is not None and world.glare > 0
-    if exposure_s <= 0 and not shadow and not glare:
+    scene_shadow = world.sun is not None and world.scene_shadow > 0
+    if exposure_s <= 0 and not shadow and not glare and not scene_shadow:
         return {k: render(scene, textures, cam, T_cam_c0[k] @ T_c0_G, colour=k >= 2, ground_plane=world.ground_plane)
                 for k, cam in cameras.items()}
     xi = fx.camera_velocity(world.drive.poses, i) if exposure_s > 0 else None
     polygon = fx.ego_shadow_polygon(world.drive.poses[i], world.sun) if shadow else None
+    quads = fx.scene_shadow_quads(scene, world.sun) if scene_shadow else None  # the frame's scene: vehicles too
     out = {}
     for k, cam in cameras.items():
         T_cam_G = T_cam_c0[k] @ T_c0_G
         img, iz = render(scene, textures, cam, T_cam_G, colour=k >= 2, ground_plane=world.ground_plane,
                          return_depth=True)
-        if shadow:  # in the light that reaches the sensor, before the exposure integrates it
+        if scene_shadow:  # in the light that reaches the sensor, before the exposure integrates it
+            img = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, world.scene_shadow,
+                                        also=(polygon, world.ego_shadow) if shadow else None)
+        elif shadow:
             img = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, polygon, world.ego_shadow)
         if glare and fx.sun_in_view(cam.K, T_cam_G, world.sun, iz):
             g = fx.glare_image(cam.K, T_cam_G, world.sun, iz.shape, world.glare)
@@ -475,7 +483,8 @@ class Sensor:
         p = params
         self.p = p
         self.on = bool(p.sensor_electrons > 0 or p.read_noise > 0 or p.vignetting > 0 or p.light_sigma > 0
-                       or p.ae_tau_s > 0 or p.exposure_ms > 0 or p.ego_shadow > 0 or p.glare > 0)  # float radiance in
+                       or p.ae_tau_s > 0 or p.exposure_ms > 0 or p.ego_shadow > 0 or p.glare > 0
+                       or p.scene_shadow > 0)  # float radiance in
         self.light = fx.illumination(np.random.default_rng([p.seed, index, 4]), n, p.light_sigma)
         self.rng = np.random.default_rng([p.seed, index, 7])
         self.vig = fx.vignette(shape, p.vignetting, (P0[0, 2], P0[1, 2])) if p.vignetting > 0 else None
@@ -720,6 +729,8 @@ EFFECT_FLAGS = {  # field: (flag, type, nargs, help)
     "ego_shadow": ("--ego-shadow", float, None, "light taken away in the car's own shadow (0 = no sun)"),
     "sun_elevation_deg": ("--sun-elevation", float, None, "the sun's elevation (deg), azimuth random per sequence"),
     "glare": ("--glare", float, None, "lens glare round the sun when in view (gray levels at the sun)"),
+    "scene_shadow": ("--scene-shadow", float, None, "light taken away in the shadows of buildings, trees and "
+                     "vehicles on the ground (0 = none; in no preset)"),
 }
 CLI_FLAGS = {  # SimParams field -> command-line flag, to name the flag in error messages
     "n_sequences": "--sequences",

@@ -28,6 +28,14 @@ the estimator or in a corrupted estimate:
   sun is in view (:func:`sun_in_view`: in the frame, on the sky), **glare** (:func:`glare_image`):
   light scattered in the lens round the sun's image, ``glare`` gray levels at the sun and falling
   off with the angle from it, which washes out the corners near it.
+- **the scene's shadows** (:func:`scene_shadow_quads`, :func:`cast_scene_shadows`): the same
+  sun throws the shadows of the buildings, trees, poles and vehicles on the ground; each quad's
+  shadow is its corners projected along the sunlight onto y = 0 (a parallelogram), so a ground
+  point is dark exactly where the ray from it towards the sun hits a quad. ``scene_shadow`` is
+  the fraction of the light they take away. The shadows of parked cars and buildings stay put in
+  the world (their edges are features like any other), the moving vehicles' move with them. Only
+  the ground is darkened: walls and vehicles keep their own shading. Off in both presets (the
+  ``kitti`` mix was measured without it); ``--scene-shadow`` turns it on.
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ from functools import lru_cache
 import numpy as np
 import cv2
 
-from dpclite.datasets.sim_render import _clip_near, ground_inverse_depth
+from dpclite.datasets.sim_render import FAR, _clip_near, ground_inverse_depth
 from dpclite.geometry.lie import se3_exp, se3_log, so3_exp
 
 # ----------------------------------------------------------------------------- presets
@@ -60,10 +68,14 @@ CLEAN = {
     "ego_shadow": 0.0,
     "sun_elevation_deg": 15.0,
     "glare": 0.0,
+    "scene_shadow": 0.0,
 }
 
+#: Effects that exist but are in no preset's mix (added after the ``kitti`` mix was measured).
+NOT_IN_MIX = ("scene_shadow",)
+
 #: Effect fields that matter only when one of the listed fields is on (a manifest records them only then).
-ONLY_WITH = {"bump_rad": ("bumps_per_km",), "sun_elevation_deg": ("ego_shadow", "glare")}
+ONLY_WITH = {"bump_rad": ("bumps_per_km",), "sun_elevation_deg": ("ego_shadow", "glare", "scene_shadow")}
 
 #: Presets: each maps effect fields to values. ``kitti``'s mix was tuned (seed 100, and seed
 #: 2018's sequences 00-02) so that the course's S-VO (gray pair) errs in real S-VOs' range on
@@ -443,6 +455,71 @@ def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam
         return out
     m *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
     factor = 1.0 - float(darkness) * m
+    return out * (factor[..., None] if out.ndim == 3 else factor)
+
+
+def scene_shadow_quads(scene, sun: np.ndarray, min_height: float = 0.05) -> np.ndarray:
+    """Shadows on the ground plane y = 0 of G of the quads of ``scene`` under the sunlight ``sun``:
+    ``[m, 4, 3]`` parallelograms (each quad's corners moved along ``sun`` to y = 0). Quads lower than
+    ``min_height`` m above the ground everywhere (road markings) cast none worth drawing."""
+    if len(scene) == 0:
+        return np.zeros((0, 4, 3))
+    corners = scene.corners  # [N, 4, 3], y down: height above the ground is -y
+    c = corners[(-corners[..., 1]).max(axis=1) > min_height]
+    t = np.maximum(-c[..., 1] / sun[1], 0.0)  # c + t sun has y = 0 (points under the ground stay put)
+    out = c + t[..., None] * np.asarray(sun, float)
+    out[..., 1] = 0.0
+    return out
+
+
+def cast_scene_shadows(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
+                       quads_G: np.ndarray, darkness: float, penumbra_px: float = 1.0,
+                       also: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+    """``img`` with the ground pixels inside any of the shadow parallelograms ``quads_G``
+    (:func:`scene_shadow_quads`) darkened by ``1 - darkness``, edges softened by ``penumbra_px``.
+
+    Like :func:`cast_ego_shadow`, only pixels whose rendered inverse depth is the ground plane's
+    are darkened. ``also = (polygon_G, ego_darkness)`` adds the car's own shadow: where the two
+    overlap the darker one counts (both hide the same sun). Returns float32.
+    """
+    out = img.astype(np.float32)
+    H, W = inv_depth.shape
+    iz_ground = ground_inverse_depth(K, T_cam_G, W, H)
+    if iz_ground is None:
+        return out
+    R, t = T_cam_G[:3, :3], T_cam_G[:3, 3]
+    q = quads_G @ R.T + t  # [m, 4, 3]
+    z = q[..., 2]
+    keep = (z.max(axis=1) > 0.3) & (z.min(axis=1) < FAR)
+    fx_, fy_, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    for n in ((fx_, 0.0, cx + 2), (-fx_, 0.0, W + 1 - cx), (0.0, fy_, cy + 2), (0.0, -fy_, H + 1 - cy)):
+        keep &= (q @ np.array(n)).max(axis=1) >= 0  # not wholly beyond one side of the view (2 px margin)
+    q = q[keep]
+    front = q[..., 2].min(axis=1) >= 0.3
+    polys = []  # in pixels: the shadows wholly in front at once, those crossing the near plane clipped
+    if front.any():
+        uv = q[front] @ np.asarray(K, float).T
+        uv = uv[..., :2] / uv[..., 2:3]
+        seen = ((uv[..., 0].max(axis=1) >= -2) & (uv[..., 0].min(axis=1) <= W + 1)
+                & (uv[..., 1].max(axis=1) >= -2) & (uv[..., 1].min(axis=1) <= H + 1))
+        polys += list(np.round(np.clip(uv[seen], -1e5, 1e5) * 16).astype(np.int32))
+    for poly in q[~front]:
+        poly = _clip_near(poly, 0.3)
+        if len(poly) >= 3:
+            uv = (K @ poly.T).T
+            polys.append(np.round(np.clip(uv[:, :2] / uv[:, 2:3], -1e5, 1e5) * 16).astype(np.int32))
+    mask = np.zeros((H, W), np.uint8)
+    for uv16 in polys:  # one at a time: their union (cv2.fillPoly of several would cut the overlaps out)
+        cv2.fillConvexPoly(mask, uv16, 255, lineType=cv2.LINE_AA, shift=4)
+    m = mask.astype(np.float32) / 255.0
+    if penumbra_px > 0 and mask.any():
+        m = cv2.GaussianBlur(m, (0, 0), penumbra_px)
+    dark = float(darkness) * m
+    if also is not None:
+        ego = cast_ego_shadow(np.ones((H, W), np.float32), inv_depth, K, T_cam_G, also[0], also[1], penumbra_px)
+        dark = np.maximum(dark, 1.0 - ego)  # the ego shadow's own darkness map (already on the ground only)
+    dark *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
+    factor = 1.0 - dark
     return out * (factor[..., None] if out.ndim == 3 else factor)
 
 
