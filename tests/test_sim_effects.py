@@ -11,7 +11,7 @@ import pytest
 from dpclite import kitti
 from dpclite.datasets import sim_effects as fx
 from dpclite.sim import (EFFECT_GROUPS, SimParams, build_world, effect_params, iter_frames, load_manifest,
-                         render_setup, scale_params, synthetic_dataset, true_projections)
+                         radiance_frame, render_setup, scale_params, synthetic_dataset, true_projections)
 from dpclite.sim_render import Camera, Scene, make_textures, render
 from dpclite.sim_world import add_markers
 
@@ -492,6 +492,9 @@ def test_frames_with_the_scene_shadows_are_the_plain_ones_darkened():
             assert shaded[i][k].dtype == np.uint8 and (shaded[i][k] <= plain[i][k]).all()
             darker.append((shaded[i][k].astype(int) < plain[i][k].astype(int) - 10).mean())
     assert 0.02 < np.mean(darker) < 0.9
+    # with no sensor effect, the light before the sensor (chapter 6's picture) is the frame, rounded
+    light = radiance_frame(SimParams(**kw, scene_shadow=0.5), 0, 2)[1]
+    np.testing.assert_array_equal(np.clip(np.round(light), 0, 255).astype(np.uint8), shaded[2][1])
     assert scale_params("small", "kitti").scene_shadow == 0 and "scene_shadow" not in scale_params("small", "kitti").to_json()
     assert SimParams(scene_shadow=0.5).to_json()["sun_elevation_deg"] == 15.0  # recorded once it matters
     with pytest.raises(ValueError, match="scene_shadow"):

@@ -425,6 +425,16 @@ def iter_frames(params: SimParams, index: int, world: World | None = None, senso
         yield i, images
 
 
+def radiance_frame(params: SimParams, index: int, i: int, world: World | None = None) -> dict:
+    """The light of frame ``i`` of sequence ``index`` before the sensor (``{camera: image}``, float32
+    with any light effect on): what :func:`iter_frames` exposes, without the frames before it that
+    the auto-exposure needs. For looking at one effect's light (chapter 6)."""
+    world = world if world is not None else build_world(params, index)
+    textures = make_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
+    cameras, T_cc0 = render_setup(params)[:2]
+    return render_frame(world, textures, cameras, T_cc0, i, params.exposure_ms / 1000.0)
+
+
 def generate_sequence(params: SimParams, index: int, root: Path, progress: bool = False) -> dict:
     """Write sequence ``index`` (folder ``NN``) under ``root``; returns a summary for the manifest."""
     seq_id = f"{index:02d}"
