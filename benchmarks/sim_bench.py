@@ -4,7 +4,8 @@ Renders the frames of one default drive and reports the median time per stereo f
 the grayscale pair (cameras 0/1), the colour pair (2/3), and a complete dataset frame
 (all four cameras plus PNG encoding, as ``synthetic_dataset`` writes it), and the grayscale
 pair with every effect of the ``kitti`` preset on (traffic, motion blur, sensor, auto-exposure,
-rig, bumps, hard facades; ``dpclite.sim_effects``), side by side with the clean pair, and the PNG
+rig, bumps, hard facades, the sun; ``dpclite.sim_effects``), then with the scene's shadows added
+(``--scene-shadow``, in no preset), side by side with the clean pair, and the PNG
 encoding the datasets use against OpenCV's default. Prints
 the machine and its load average: on a shared machine other jobs slow every number down.
 
@@ -83,22 +84,24 @@ def main() -> None:
               f"{np.mean([len(b) for b in bufs]) / 1024:5.0f} KiB per gray image")
 
     # every effect of the kitti preset, grayscale pair (what the kitti preset writes), beside the clean pair
-    fx_params = SimParams(**{**scale_params("small", "kitti").__dict__, "n_frames": args.frames,
-                             "n_sequences": 1, "resolution": args.resolution, "seed": args.seed})
-    fx_world = build_world(fx_params, 0)
-    fx_textures = make_textures(args.seed, extra=True)
-    fx_cams, fx_T, _, P_nom, _ = render_setup(fx_params)
-    sensor = Sensor(fx_params, 0, args.frames, (H, W), P_nom[0])
-    rng = np.random.default_rng(0)
-    fx_times = []
-    for i in range(args.frames):
-        t = time.perf_counter()
-        imgs = render_frame(fx_world, fx_textures, fx_cams, fx_T, i, fx_params.exposure_ms / 1000.0)
-        sensor.expose(imgs, i, 1.0, rng)
-        fx_times.append(time.perf_counter() - t)
-    all_fx = statistics.median(fx_times)
-    print(f"grayscale pair, all kitti effects: median {all_fx * 1e3:6.1f} ms  -> {1 / all_fx:5.1f} stereo frames/s "
-          f"({all_fx / gray:.2f}x the clean pair's time)")
+    # and with the scene's shadows added too (--scene-shadow, in no preset): every effect the world has
+    for label, extra in (("all kitti effects", {}), ("kitti + scene shadows", {"scene_shadow": 0.5})):
+        fx_params = SimParams(**{**scale_params("small", "kitti").__dict__, "n_frames": args.frames,
+                                 "n_sequences": 1, "resolution": args.resolution, "seed": args.seed, **extra})
+        fx_world = build_world(fx_params, 0)
+        fx_textures = make_textures(args.seed, extra=True)
+        fx_cams, fx_T, _, P_nom, _ = render_setup(fx_params)
+        sensor = Sensor(fx_params, 0, args.frames, (H, W), P_nom[0])
+        rng = np.random.default_rng(0)
+        fx_times = []
+        for i in range(args.frames):
+            t = time.perf_counter()
+            imgs = render_frame(fx_world, fx_textures, fx_cams, fx_T, i, fx_params.exposure_ms / 1000.0)
+            sensor.expose(imgs, i, 1.0, rng)
+            fx_times.append(time.perf_counter() - t)
+        all_fx = statistics.median(fx_times)
+        print(f"grayscale pair, {label:21s}: median {all_fx * 1e3:6.1f} ms  -> {1 / all_fx:5.1f} stereo frames/s "
+              f"({all_fx / gray:.2f}x the clean pair's time)")
     print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__}")
 
 
