@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import shlex
@@ -90,11 +91,69 @@ def _camera(root: Path, wanted: str | None, log: Stages) -> str:
     return wanted or available
 
 
-def _config(name: str, exp: str, args, camera: str):
+def _config(name: str, exp: str, args, camera: str, trim: float | None = None):
     model, loss = CORRECTORS[name]
     return experiment.train_config(model, loss, exp, camera=camera, epochs=args.epochs, seed=args.seed,
                                    scale=args.scale, augment=args.augment, max_samples=args.max_samples,
-                                   trim=args.trim)
+                                   trim=trim)
+
+
+def _trim_text(k: float | None) -> str:
+    return "none" if k is None else f"{k:g}"
+
+
+def parse_trim_choices(values) -> list[float | None]:
+    """``--trim-choices`` as given (``none`` or a positive K each, at least two different ones) -> the
+    screens to choose among; a one-line ValueError naming the flag otherwise."""
+    out = []
+    for v in values:
+        if str(v).lower() == "none":
+            out.append(None)
+            continue
+        try:
+            k = float(v)
+        except ValueError:
+            raise ValueError(f"--trim-choices: {v!r} is neither 'none' nor a number") from None
+        if not (math.isfinite(k) and k > 0):
+            raise ValueError(f"--trim-choices: {v} is not a positive number of robust standard deviations")
+        out.append(k)
+    if len(set(out)) != len(out) or len(out) < 2:
+        raise ValueError(f"--trim-choices: give two or more different screens (none or K), got {' '.join(map(str, values))}")
+    return out
+
+
+def best_choice(shares: dict):
+    """The key of ``shares`` (``{choice: (translation, rotation) % of the segment error removed}``) with
+    the largest mean of the two; NaN counts as the worst; ties go to the first."""
+    def mean(v):
+        m = 0.5 * (v[0] + v[1])
+        return m if math.isfinite(m) else -math.inf
+    return max(shares, key=lambda k: mean(shares[k]))  # max keeps the first of equal ones
+
+
+def _chosen_corrector(name: str, exp: str, args, camera: str, root: Path, fold, val, test_dp: int, log: Stages,
+                      chosen: dict):
+    """The corrector ``name`` trained with each screen of ``args.trim_choices``, the one whose fused
+    correction of the fold's validation sequence removes the most segment error (:func:`best_choice`);
+    never a test sequence. ``chosen[(exp, test, name)]`` records the choice and what each removed."""
+    from dpclite.evaluation.metrics import evaluate_trajectory
+    from dpclite.evaluation.tables import removed_pct
+    from dpclite.learning.correct import correct_sequence
+
+    base = evaluate_trajectory(val.vo, val.gt)
+    found, shares = {}, {}
+    for k in args.trim_choices:
+        found[k] = _corrector(name, _config(name, exp, args, camera, trim=k), root, fold, log)
+
+        def removed(corrector=found[k][0]):
+            ev = evaluate_trajectory(correct_sequence(corrector, val, test_dp, "posegraph",
+                                                      _sigma_v_mode(val, args.sigma_v))[0], val.gt)
+            return tuple(removed_pct(base[m], ev[m]) for m in ("seg_trans_pct", "seg_rot_millideg_per_m"))
+        shares[k] = log.run("choose", f"{exp}, {name} with --trim {_trim_text(k)} on validation {fold.val}", removed)
+    k = best_choice(shares)
+    chosen[(exp, "-".join(fold.test), name)] = (k, shares)
+    corrector, what = found[k]
+    return corrector, f"--trim {_trim_text(k)} chosen on validation {fold.val}: {what}"
 
 
 def _corrector(name: str, config, root: Path, fold, log: Stages):
@@ -125,9 +184,12 @@ def _sigma_v_mode(data, wanted: str) -> str:
     return "training" if wanted == "training" or data.vo_covariances is None else "vo"
 
 
-def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict) -> dict:
+def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict, chosen: dict | None = None) -> dict:
     """Every fold of ``exp`` (``folds``: :func:`dpclite.experiment.folds`, the same sequence ids in both
-    experiments): ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``."""
+    experiments): ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``. With
+    ``args.trim_choices`` each corrector's screen is chosen on the fold's validation sequence
+    (:func:`_chosen_corrector`, recorded in ``chosen``)."""
+    chosen = {} if chosen is None else chosen
     from dpclite.learning.correct import apply_corrections, correct_sequence, fusion_covariances
     from dpclite.learning.dataset import load_sequences
     from dpclite.learning.dpcnet import PRESETS
@@ -142,13 +204,18 @@ def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict)
         # every sequence of the fold at once, so that the S-VO runs not yet cached run side by side (training
         # then reads them from the cache); the experiment keeps the test sequences
         every = list(fold.train) + [fold.val] + [s for s in fold.test if s not in fold.train and s != fold.val]
+        keep = set(fold.test) | ({fold.val} if args.trim_choices else set())  # validation: to choose the screen
         data = log.run("vo", f"{exp}, fold {fold_name}: S-VO and {camera} frames of {', '.join(every)} (cached)",
                        lambda: {d.seq_id: d for d in load_sequences(root, every, camera, size, progress=False)
-                                if d.seq_id in fold.test})
+                                if d.seq_id in keep})
         models = {}
         for name in CORRECTORS:
-            models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
-                name, _config(name, exp, args, camera), root, fold, log)
+            if args.trim_choices:
+                models[name], status[f"{exp}/{fold_name}/{name}"] = _chosen_corrector(
+                    name, exp, args, camera, root, fold, data[fold.val], test_dp, log, chosen)
+            else:
+                models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
+                    name, _config(name, exp, args, camera, trim=args.trim), root, fold, log)
         for seq_id in fold.test:
             d = data[seq_id]
             mode = _sigma_v_mode(d, args.sigma_v)
@@ -279,6 +346,8 @@ def command(args) -> str:
         parts += ["--max-samples", str(args.max_samples)]
     if args.trim is not None:
         parts += ["--trim", f"{args.trim:g}"]
+    if getattr(args, "trim_choices", None):
+        parts += ["--trim-choices", *map(_trim_text, args.trim_choices)]
     if args.test:
         parts += ["--test", *args.test]
     if args.kitti is not None:
@@ -287,7 +356,7 @@ def command(args) -> str:
     return (env + " " if env else "") + shlex.join(parts)
 
 
-def readme(args, source: str, log: Stages, status: dict, total_s: float, folds) -> str:
+def readme(args, source: str, log: Stages, status: dict, total_s: float, folds, chosen: dict | None = None) -> str:
     per_stage: dict[str, float] = {}
     for stage, _, dt in log.done:
         per_stage[stage] = per_stage.get(stage, 0.0) + dt
@@ -303,9 +372,19 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float, folds) 
              + ("the VO's own covariance of every motion." if args.sigma_v == "vo" else
                 "the spread of the VO's frame-to-frame errors on the training sequences.") + " "
              f"Networks' images: the {args.camera} pair. "
-             + ("Every corrector was trained on every training window (as the paper)." if args.trim is None else
+             + (f"Each corrector's screen for the windows of gross VO failures was chosen per fold on the "
+                f"validation sequence, among `--trim-choices {' '.join(map(_trim_text, args.trim_choices))}` "
+                "(none: every window): the one whose fused correction removed the largest mean share of its "
+                "translational and rotational segment error there (below)." if args.trim_choices else
+                "Every corrector was trained on every training window (as the paper)." if args.trim is None else
                 f"Every corrector was trained without the windows of gross VO failures (`--trim {args.trim:g}`: "
                 "targets more than that many robust standard deviations from the median)."), "",
+             *(["## Screen chosen on validation", "",
+                "| experiment | test | corrector | chosen | % removed on validation (trans / rot) per screen |",
+                "|---|---|---|---|---|",
+                *(f"| {e} | {t} | {n} | {_trim_text(k)} | "
+                  + "; ".join(f"{_trim_text(c)}: {v[0]:.0f} / {v[1]:.0f}" for c, v in sh.items()) + " |"
+                  for (e, t, n), (k, sh) in (chosen or {}).items()), ""] if chosen else []),
              "## Folds", "", "| test | validation | training |", "|---|---|---|",
              *(f"| {', '.join(f.test)} | {f.val} | {', '.join(f.train)} |" for f in folds), "",
              "## Time per stage", "", "| stage | seconds |", "|---|---:|",
@@ -337,6 +416,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trim", type=float, default=None, metavar="K",
                         help="beyond the paper: every corrector trained without the windows of gross VO failures "
                              "(as python -m dpclite train --trim; default: every window, as the paper)")
+    parser.add_argument("--trim-choices", nargs="+", default=None, metavar="K",
+                        help="beyond the paper: train every corrector with each of these screens ('none' or K, as "
+                             "--trim) and keep, per fold, the one that removes the most segment error on the "
+                             "validation sequence (e.g. --trim-choices none 3)")
     parser.add_argument("--test", nargs="+", default=None, metavar="NN",
                         help="test sequences, each in its own fold (validation: on KITTI the next of the paper's "
                              "residential sequences, otherwise the sequence before; training the rest); 'all': every "
@@ -354,6 +437,10 @@ def main(args: argparse.Namespace) -> int:
     require_positive("--epochs", args.epochs)
     require_positive("--max-samples", args.max_samples)
     require_trim(args.trim)
+    if args.trim_choices is not None:
+        if args.trim is not None:
+            raise ValueError("--trim-choices chooses the screen; give it or --trim, not both")
+        args.trim_choices = parse_trim_choices(args.trim_choices)
     if args.kitti is None and os.environ.get("DPCLITE_KITTI"):
         args.kitti = paths.kitti_root()
     args.preset = experiment.network_preset(args.scale)
@@ -376,7 +463,8 @@ def main(args: argparse.Namespace) -> int:
     roots = {"plain": root,
              "distorted": log.run("distort", f"the distorted copy of {root} (eq. 29, cached)",
                                   lambda: experiment.distorted_root(root))}
-    results = {exp: run_experiment(exp, r, folds, args, log, status) for exp, r in roots.items()}
+    chosen: dict = {}
+    results = {exp: run_experiment(exp, r, folds, args, log, status, chosen) for exp, r in roots.items()}
     scores = {exp: score(r, log) for exp, r in results.items()}
     from dpclite.evaluation import tables as tab
 
@@ -392,7 +480,7 @@ def main(args: argparse.Namespace) -> int:
         (out / "removed.md").write_text(tab.removed_markdown(doc_dict))
     log.run("tables", f"{', '.join(tables)} into {out}", write_tables)
     figures(results, doc_dict, out, log)
-    (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0, folds))
+    (out / "README.md").write_text(readme(args, source, log, status, time.perf_counter() - t0, folds, chosen))
     print(f"paper: wrote {out}/table1.md, table2.md, tables.json, removed.md, figure5-7.png, removed.png and README.md "
           f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
     return 0
@@ -401,7 +489,7 @@ def main(args: argparse.Namespace) -> int:
 def run(out: Path | str = "results", **options) -> Path:
     """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
     command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
-    ``seed``, ``augment``, ``max_samples``, ``trim``, ``test``); the output folder is returned."""
+    ``seed``, ``augment``, ``max_samples``, ``trim``, ``trim_choices``, ``test``); the output folder is returned."""
     parser = argparse.ArgumentParser(prog="dpclite paper")
     add_arguments(parser)
     args = parser.parse_args([])

@@ -119,6 +119,11 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys):
                          (["--kitti", str(tmp_path), "--max-samples", "0"], "--max-samples"),
                          (["--kitti", str(tmp_path), "--trim", "0"], "--trim"),
                          (["--kitti", str(tmp_path), "--trim", "nan"], "--trim"),
+                         (["--kitti", str(tmp_path), "--trim-choices", "none", "0"], "--trim-choices"),
+                         (["--kitti", str(tmp_path), "--trim-choices", "3"], "--trim-choices"),
+                         (["--kitti", str(tmp_path), "--trim-choices", "3", "3"], "--trim-choices"),
+                         (["--kitti", str(tmp_path), "--trim-choices", "none", "x"], "--trim-choices"),
+                         (["--kitti", str(tmp_path), "--trim", "3", "--trim-choices", "none", "3"], "--trim-choices"),
                          (["--kitti", str(tmp_path), "--out", str(tmp_path / "file")], "file")):  # last --out wins
         assert main(["paper", "--out", str(tmp_path / "results"), *argv]) == 2, argv
         last = capsys.readouterr().err.strip().splitlines()[-1]
@@ -174,6 +179,29 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     assert "trained on every training window (as the paper)" in readme and "--trim" not in readme
     assert "| 02 | 01 | 00 |" in readme  # the fold: test, validation, training
 
+    # the screen chosen per fold and corrector on the validation sequence: every window or K = 3
+    out3 = tmp_path / "results-choice"
+    assert main(["paper", "--kitti", str(tiny_world), "--out", str(out3), "--epochs", "1",
+                 "--trim-choices", "none", "3"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("reused") == 12 and err.count("trained") == 8 and err.count("fitted") == 4  # the K = 3 ones new
+    assert len(list((tmp_path / "data" / "models").glob("*.pt"))) == 24
+    readme = (out3 / "README.md").read_text()
+    assert "--trim-choices none 3" in readme and "chosen per fold on the validation sequence" in readme
+    assert readme.count("chosen on validation 01") == 12  # 6 correctors x 2 experiments, one fold
+    assert "## Screen chosen on validation" in readme and "| plain | 02 | pose |" in readme
+
+
+def test_the_screen_is_chosen_by_the_mean_share_removed_on_validation():
+    from dpclite import paper
+
+    shares = {None: (10.0, -30.0), 3.0: (5.0, 2.0), 5.0: (-1.0, 8.0)}  # (translation, rotation) % removed
+    assert paper.best_choice(shares) == 3.0  # means -10, 3.5, 3.5: the first of the best
+    assert paper.best_choice({None: (float("nan"), 1.0), 3.0: (0.0, 0.5)}) == 3.0  # a NaN never wins
+    assert paper.parse_trim_choices(["none", "3", "2.5"]) == [None, 3.0, 2.5]
+    with pytest.raises(ValueError, match="--trim-choices"):
+        paper.parse_trim_choices(["none", "-1"])
+
 
 def test_the_command_and_readme_name_the_gross_failure_screen():
     import argparse
@@ -187,6 +215,8 @@ def test_the_command_and_readme_name_the_gross_failure_screen():
     assert "--trim 5" in paper.command(args)
     args.trim = None
     assert "--trim" not in paper.command(args)
+    args.trim_choices = [None, 3.0]
+    assert "--trim-choices none 3" in paper.command(args)
 
 
 def test_share_removed_is_against_the_svo_row_and_the_papers_means_are_its_claims():
