@@ -80,16 +80,6 @@ def test_reprojection_jacobian_left_perturbation_matches_finite_differences(rng,
         assert np.allclose(G[:, :, k], (plus - minus) / (2 * h), rtol=1e-5, atol=1e-5), f"column {k}"
 
 
-@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR], ids=["collinear", "offset_centres"])
-def test_reprojection_jacobian_is_the_chain_rule_product(rng, cam):
-    # the closed form multiplied out by hand against the product it stands for, in batches
-    q = random_points(rng, 60).reshape(3, 20, 3)
-    G = reprojection_jacobian(cam, q)
-    assert G.shape == (3, 20, 3, 6)
-    product = cam.projection_jacobian(q) @ point_jacobian_left(q)
-    assert np.allclose(G, product, rtol=1e-13, atol=1e-12 * np.abs(product).max())
-
-
 def test_point_jacobian_is_I_minus_skew():
     q = np.array([1.0, 2.0, 3.0])
     J = point_jacobian_left(q)

@@ -74,11 +74,10 @@ class StereoCamera:
         """``[..., 3]`` points in the left frame -> ``[..., 3]`` measurements ``(uL, vL, uR)``."""
         p = np.asarray(p, dtype=np.float64)
         inv_z = 1.0 / p[..., 2]
-        y = np.empty(p.shape)
-        y[..., 0] = self.fx * p[..., 0] * inv_z + self.cu  # uL
-        y[..., 1] = self.fy * p[..., 1] * inv_z + self.cv  # vL
-        y[..., 2] = self.fx * (p[..., 0] - self.b) / (p[..., 2] - self.bz) + self.cu  # uR, from the right centre
-        return y
+        uL = self.fx * p[..., 0] * inv_z + self.cu
+        vL = self.fy * p[..., 1] * inv_z + self.cv
+        uR = self.fx * (p[..., 0] - self.b) / (p[..., 2] - self.bz) + self.cu  # from the right centre
+        return np.stack([uL, vL, uR], axis=-1)
 
     def triangulate(self, y: np.ndarray) -> np.ndarray:
         """``[..., 3]`` measurements ``(uL, vL, uR)`` -> points (the inverse ``g^-1`` of eq. 26).
@@ -143,37 +142,5 @@ def point_jacobian_left(q: np.ndarray) -> np.ndarray:
 
 
 def reprojection_jacobian(cam: StereoCamera, q: np.ndarray) -> np.ndarray:
-    """``d g(exp(delta^) T p) / d delta`` for ``q = T p``: ``[..., 3, 6]`` (eq. 28's Jacobian).
-
-    The chain rule ``cam.projection_jacobian(q) @ point_jacobian_left(q)`` multiplied out by
-    hand (the product of a 3x3 and a 3x6 matrix with many zeros), because the S-VO evaluates
-    it ten times a frame. With ``x = X/Z``, ``y = Y/Z`` and ``x_r = (X - b)/(Z - bz)``,
-    ``y_r = Y/(Z - bz)`` (the right camera's normalised coordinates)::
-
-        duL = fx/Z [1, 0, -x,   -x y Z,       (1 + x^2) Z,  -y Z]
-        dvL = fy/Z [0, 1, -y,   -(1 + y^2) Z,  x y Z,        x Z]
-        duR = fx   [1/(Z-bz), 0, -x_r/(Z-bz),  -x_r y_r,  Z/(Z-bz) + x_r X/(Z-bz),  -y_r]
-    """
-    q = np.asarray(q, dtype=np.float64)
-    X, Y, Z = q[..., 0], q[..., 1], q[..., 2]
-    iz, izr = 1.0 / Z, 1.0 / (Z - cam.bz)
-    x, y = X * iz, Y * iz
-    xr, yr = (X - cam.b) * izr, Y * izr
-    fx, fy = cam.fx, cam.fy
-    G = np.zeros(q.shape[:-1] + (3, 6))
-    G[..., 0, 0] = fx * iz
-    G[..., 0, 2] = -fx * x * iz
-    G[..., 0, 3] = -fx * x * y
-    G[..., 0, 4] = fx * (1.0 + x * x)
-    G[..., 0, 5] = -fx * y
-    G[..., 1, 1] = fy * iz
-    G[..., 1, 2] = -fy * y * iz
-    G[..., 1, 3] = -fy * (1.0 + y * y)
-    G[..., 1, 4] = fy * x * y
-    G[..., 1, 5] = fy * x
-    G[..., 2, 0] = fx * izr
-    G[..., 2, 2] = -fx * xr * izr
-    G[..., 2, 3] = -fx * xr * yr
-    G[..., 2, 4] = fx * (Z + xr * X) * izr
-    G[..., 2, 5] = -fx * yr
-    return G
+    """``d g(exp(delta^) T p) / d delta`` for ``q = T p``: ``[..., 3, 6]`` (eq. 28's Jacobian)."""
+    return cam.projection_jacobian(q) @ point_jacobian_left(q)

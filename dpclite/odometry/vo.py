@@ -84,15 +84,13 @@ def _gn_step(cam: StereoCamera, T: np.ndarray, p: np.ndarray, y: np.ndarray, w: 
     q = transform_points(T, p)
     e = y - cam.project(q)  # [..., N, 3]
     G = reprojection_jacobian(cam, q)  # [..., N, 3, 6], de/ddelta = -G
-    # the N matches' 3 rows stacked into one [..., 3N, 6] Jacobian: A = G^T W G, g = G^T W e
-    G = G.reshape(G.shape[:-3] + (-1, 6))
-    e = e.reshape(e.shape[:-2] + (-1,))
-    we = e if w is None else e * np.repeat(w, 3, axis=-1)
-    Gt = np.swapaxes(G, -1, -2)
-    A = (Gt if w is None else Gt * np.repeat(w, 3, axis=-1)[..., None, :]) @ G + damping * np.eye(6)
-    g = (Gt @ we[..., None])[..., 0]
+    if w is None:
+        w = np.ones(e.shape[:-1])
+    Gw = G * w[..., None, None]
+    A = np.einsum("...nki,...nkj->...ij", Gw, G) + damping * np.eye(6)
+    g = np.einsum("...nki,...nk->...i", Gw, e)
     delta = np.linalg.solve(A, g[..., None])[..., 0]
-    cost = np.sum(e * we, axis=-1)
+    cost = np.einsum("...nk,...nk,...n->...", e, e, w)
     return se3_exp(delta) @ T, cost
 
 
