@@ -455,7 +455,8 @@ def test_scene_shadows_darken_the_ground_only_and_never_twice():
     # with the car's own shadow too (it reaches 1.4 + 1.45 / tan(e) = 9.6 m ahead, into the wall's):
     # where both fall, the darker one counts, not their product
     ego = fx.ego_shadow_polygon(T_G_c0, sun)
-    both = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, darkness=0.4, also=(ego, 0.5))
+    both = fx.cast_shadows(img, [fx.scene_shadow_darkness(iz, cam.K, T_cam_G, quads, 0.4),
+                                 fx.ego_shadow_darkness(iz, cam.K, T_cam_G, ego, 0.5)])
     r_ego = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, ego, 0.5) / np.maximum(img.astype(np.float32), 1)
     r_both = both / np.maximum(img.astype(np.float32), 1)
     assert r_both[row(8.0), u] == pytest.approx(0.5, abs=0.02) and r_both.min() >= 0.5 - 0.02

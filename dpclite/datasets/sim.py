@@ -372,11 +372,10 @@ def render_frame(world: World, textures, cameras: dict[int, Camera], T_cam_c0: d
         T_cam_G = T_cam_c0[k] @ T_c0_G
         img, iz = render(scene, textures, cam, T_cam_G, colour=k >= 2, ground_plane=world.ground_plane,
                          return_depth=True)
-        if scene_shadow:  # in the light that reaches the sensor, before the exposure integrates it
-            img = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, world.scene_shadow,
-                                        also=(polygon, world.ego_shadow) if shadow else None)
-        elif shadow:
-            img = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, polygon, world.ego_shadow)
+        if shadow or scene_shadow:  # in the light that reaches the sensor, before the exposure integrates it
+            img = fx.cast_shadows(img, [
+                fx.ego_shadow_darkness(iz, cam.K, T_cam_G, polygon, world.ego_shadow) if shadow else None,
+                fx.scene_shadow_darkness(iz, cam.K, T_cam_G, quads, world.scene_shadow) if scene_shadow else None])
         if glare and fx.sun_in_view(cam.K, T_cam_G, world.sun, iz):
             g = fx.glare_image(cam.K, T_cam_G, world.sun, iz.shape, world.glare)
             img = img.astype(np.float32) + (g[..., None] if img.ndim == 3 else g)

@@ -28,7 +28,7 @@ the estimator or in a corrupted estimate:
   sun is in view (:func:`sun_in_view`: in the frame, on the sky), **glare** (:func:`glare_image`):
   light scattered in the lens round the sun's image, ``glare`` gray levels at the sun and falling
   off with the angle from it, which washes out the corners near it.
-- **the scene's shadows** (:func:`scene_shadow_quads`, :func:`cast_scene_shadows`): the same
+- **the scene's shadows** (:func:`scene_shadow_quads`, :func:`scene_shadow_darkness`): the same
   sun throws the shadows of the buildings, trees, poles and vehicles on the ground; each quad's
   shadow is its corners projected along the sunlight onto y = 0 (a parallelogram), so a ground
   point is dark exactly where the ray from it towards the sun hits a quad. ``scene_shadow`` is
@@ -428,34 +428,38 @@ def ego_shadow_polygon(T_G_c0: np.ndarray, sun: np.ndarray) -> np.ndarray:
     return np.column_stack([hull[:, 0], np.zeros(len(hull)), hull[:, 1]])
 
 
-def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
-                    polygon_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
-    """``img`` with the ground pixels inside the shadow ``polygon_G`` (:func:`ego_shadow_polygon`)
-    darkened by the factor ``1 - darkness``, its edge softened by a penumbra of ``penumbra_px``.
+def _ground_pixels(inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray) -> np.ndarray | None:
+    """Pixels that show the ground plane: their rendered inverse depth is the plane's (a vehicle or a
+    wall in front of it is not ground). None when the camera lies in the plane and sees no ground."""
+    H, W = inv_depth.shape
+    iz_ground = ground_inverse_depth(K, T_cam_G, W, H)
+    if iz_ground is None:
+        return None
+    return (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
 
-    Only pixels that show the ground are darkened: those whose rendered inverse depth is the
-    ground plane's (a vehicle standing in the shadow region keeps its own shading). Returns float32.
-    """
-    out = img.astype(np.float32)
+
+def _soft(mask: np.ndarray, penumbra_px: float) -> np.ndarray:
+    """A uint8 0/255 polygon mask as float32 0..1, its edge softened by a penumbra of ``penumbra_px``."""
+    m = mask.astype(np.float32) / 255.0
+    return cv2.GaussianBlur(m, (0, 0), penumbra_px) if penumbra_px > 0 else m
+
+
+def ego_shadow_darkness(inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray, polygon_G: np.ndarray,
+                        darkness: float, penumbra_px: float = 1.0) -> np.ndarray | None:
+    """The share of the light taken away at each pixel by the car's shadow ``polygon_G``
+    (:func:`ego_shadow_polygon`): ``darkness`` inside it on the ground, 0 elsewhere, its edge softened
+    by ``penumbra_px``; float32 ``[H, W]``, or None where it takes nothing away."""
     q = _clip_near((T_cam_G[:3, :3] @ polygon_G.T).T + T_cam_G[:3, 3], 0.3)
     if darkness <= 0 or len(q) < 3:
-        return out
+        return None
     uv = (K @ q.T).T
     uv = np.clip(uv[:, :2] / uv[:, 2:3], -1e5, 1e5)
-    H, W = inv_depth.shape
-    mask = np.zeros((H, W), np.uint8)
+    mask = np.zeros(inv_depth.shape, np.uint8)
     cv2.fillPoly(mask, [np.round(uv * 16).astype(np.int32)], 255, lineType=cv2.LINE_AA, shift=4)
-    if not mask.any():
-        return out
-    m = mask.astype(np.float32) / 255.0
-    if penumbra_px > 0:
-        m = cv2.GaussianBlur(m, (0, 0), penumbra_px)
-    iz_ground = ground_inverse_depth(K, T_cam_G, W, H)
-    if iz_ground is None:  # the camera in the ground plane: it sees no ground
-        return out
-    m *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
-    factor = 1.0 - float(darkness) * m
-    return out * (factor[..., None] if out.ndim == 3 else factor)
+    ground = _ground_pixels(inv_depth, K, T_cam_G) if mask.any() else None
+    if ground is None:
+        return None
+    return float(darkness) * (_soft(mask, penumbra_px) * ground)
 
 
 def scene_shadow_quads(scene, sun: np.ndarray, min_height: float = 0.05) -> np.ndarray:
@@ -472,23 +476,10 @@ def scene_shadow_quads(scene, sun: np.ndarray, min_height: float = 0.05) -> np.n
     return out
 
 
-def cast_scene_shadows(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
-                       quads_G: np.ndarray, darkness: float, penumbra_px: float = 1.0,
-                       also: tuple[np.ndarray, float] | None = None) -> np.ndarray:
-    """``img`` with the ground pixels inside any of the shadow parallelograms ``quads_G``
-    (:func:`scene_shadow_quads`) darkened by ``1 - darkness``, edges softened by ``penumbra_px``.
-
-    Like :func:`cast_ego_shadow`, only pixels whose rendered inverse depth is the ground plane's
-    are darkened. ``also = (polygon_G, ego_darkness)`` adds the car's own shadow: where the two
-    overlap the darker one counts (both hide the same sun). Returns float32.
-    """
-    out = img.astype(np.float32)
-    H, W = inv_depth.shape
-    iz_ground = ground_inverse_depth(K, T_cam_G, W, H)
-    if iz_ground is None:
-        return out
-    R, t = T_cam_G[:3, :3], T_cam_G[:3, 3]
-    q = quads_G @ R.T + t  # [m, 4, 3]
+def _shadow_pixels(K: np.ndarray, T_cam_G: np.ndarray, quads_G: np.ndarray, W: int, H: int) -> list[np.ndarray]:
+    """The shadow parallelograms that can reach the ``W x H`` view, as int32 pixel polygons at 1/16 px:
+    those wholly in front projected at once, those crossing the near plane clipped one by one."""
+    q = quads_G @ T_cam_G[:3, :3].T + T_cam_G[:3, 3]  # [m, 4, 3] camera coordinates
     z = q[..., 2]
     keep = (z.max(axis=1) > 0.3) & (z.min(axis=1) < FAR)
     fx_, fy_, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
@@ -496,7 +487,7 @@ def cast_scene_shadows(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_
         keep &= (q @ np.array(n)).max(axis=1) >= 0  # not wholly beyond one side of the view (2 px margin)
     q = q[keep]
     front = q[..., 2].min(axis=1) >= 0.3
-    polys = []  # in pixels: the shadows wholly in front at once, those crossing the near plane clipped
+    polys = []
     if front.any():
         uv = q[front] @ np.asarray(K, float).T
         uv = uv[..., :2] / uv[..., 2:3]
@@ -508,19 +499,49 @@ def cast_scene_shadows(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_
         if len(poly) >= 3:
             uv = (K @ poly.T).T
             polys.append(np.round(np.clip(uv[:, :2] / uv[:, 2:3], -1e5, 1e5) * 16).astype(np.int32))
+    return polys
+
+
+def scene_shadow_darkness(inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray, quads_G: np.ndarray,
+                          darkness: float, penumbra_px: float = 1.0) -> np.ndarray | None:
+    """The share of the light taken away at each pixel by the shadow parallelograms ``quads_G``
+    (:func:`scene_shadow_quads`): ``darkness`` inside any of them on the ground, 0 elsewhere, edges
+    softened by ``penumbra_px``; float32 ``[H, W]``, or None where the camera sees no ground."""
+    H, W = inv_depth.shape
+    ground = _ground_pixels(inv_depth, K, T_cam_G)
+    if ground is None:
+        return None
     mask = np.zeros((H, W), np.uint8)
-    for uv16 in polys:  # one at a time: their union (cv2.fillPoly of several would cut the overlaps out)
-        cv2.fillConvexPoly(mask, uv16, 255, lineType=cv2.LINE_AA, shift=4)
-    m = mask.astype(np.float32) / 255.0
-    if penumbra_px > 0 and mask.any():
-        m = cv2.GaussianBlur(m, (0, 0), penumbra_px)
-    dark = float(darkness) * m
-    if also is not None:
-        ego = cast_ego_shadow(np.ones((H, W), np.float32), inv_depth, K, T_cam_G, also[0], also[1], penumbra_px)
-        dark = np.maximum(dark, 1.0 - ego)  # the ego shadow's own darkness map (already on the ground only)
-    dark *= (iz_ground > 0) & (np.abs(inv_depth - iz_ground) <= 0.02 * np.abs(iz_ground))
-    factor = 1.0 - dark
+    for uv16 in _shadow_pixels(K, T_cam_G, quads_G, W, H):  # one at a time: their union (cv2.fillPoly of
+        cv2.fillConvexPoly(mask, uv16, 255, lineType=cv2.LINE_AA, shift=4)  # several cuts the overlaps out)
+    m = _soft(mask, penumbra_px) if mask.any() else mask.astype(np.float32) / 255.0
+    return float(darkness) * m * ground
+
+
+def cast_shadows(img: np.ndarray, darkness_maps) -> np.ndarray:
+    """``img`` (float32 out) with the light each pixel loses in the shadows: the largest of the
+    ``darkness_maps`` (:func:`ego_shadow_darkness`, :func:`scene_shadow_darkness`; None ones skipped)
+    counts, as every shadow hides the same sun."""
+    out = img.astype(np.float32)
+    maps = [d for d in darkness_maps if d is not None]
+    if not maps:
+        return out
+    factor = 1.0 - (maps[0] if len(maps) == 1 else np.maximum.reduce(maps))
     return out * (factor[..., None] if out.ndim == 3 else factor)
+
+
+def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
+                    polygon_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
+    """``img`` with the ground pixels inside the car's shadow ``polygon_G`` darkened by ``1 - darkness``
+    (:func:`ego_shadow_darkness`; a vehicle standing in the shadow region keeps its own shading). Float32."""
+    return cast_shadows(img, [ego_shadow_darkness(inv_depth, K, T_cam_G, polygon_G, darkness, penumbra_px)])
+
+
+def cast_scene_shadows(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
+                       quads_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
+    """``img`` with the ground pixels inside any of the scene's shadows ``quads_G`` darkened by
+    ``1 - darkness`` (:func:`scene_shadow_darkness`). Float32."""
+    return cast_shadows(img, [scene_shadow_darkness(inv_depth, K, T_cam_G, quads_G, darkness, penumbra_px)])
 
 
 def sun_in_view(K: np.ndarray, T_cam_G: np.ndarray, sun: np.ndarray, inv_depth: np.ndarray) -> bool:
