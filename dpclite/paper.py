@@ -131,25 +131,33 @@ def best_choice(shares: dict):
     return max(shares, key=lambda k: mean(shares[k]))  # max keeps the first of equal ones
 
 
-def _chosen_corrector(name: str, exp: str, args, camera: str, root: Path, fold, val, test_dp: int, log: Stages,
-                      chosen: dict):
-    """The corrector ``name`` trained with each screen of ``args.trim_choices``, the one whose fused
-    correction of the fold's validation sequence removes the most segment error (:func:`best_choice`);
-    never a test sequence. ``chosen[(exp, test, name)]`` records the choice and what each removed."""
+def _validation_judge(val, test_dp: int, sigma_v: str):
+    """``corrector -> (translation, rotation) % of the segment error its fused correction removes`` on
+    the validation sequence ``val`` (its S-VO scored once)."""
     from dpclite.evaluation.metrics import evaluate_trajectory
     from dpclite.evaluation.tables import removed_pct
     from dpclite.learning.correct import correct_sequence
 
+    keys = ("seg_trans_pct", "seg_rot_millideg_per_m")
     base = evaluate_trajectory(val.vo, val.gt)
+    mode = _sigma_v_mode(val, sigma_v)
+
+    def judge(corrector) -> tuple[float, float]:
+        ev = evaluate_trajectory(correct_sequence(corrector, val, test_dp, "posegraph", mode)[0], val.gt)
+        return tuple(removed_pct(base[m], ev[m]) for m in keys)
+    return judge
+
+
+def _chosen_corrector(name: str, exp: str, args, camera: str, root: Path, fold, judge, log: Stages, chosen: dict):
+    """The corrector ``name`` trained with each screen of ``args.trim_choices``, the one whose fused
+    correction of the fold's validation sequence removes the most segment error (``judge``:
+    :func:`_validation_judge`; :func:`best_choice`); never a test sequence.
+    ``chosen[(exp, test, name)]`` records the choice and what each removed."""
     found, shares = {}, {}
     for k in args.trim_choices:
         found[k] = _corrector(name, _config(name, exp, args, camera, trim=k), root, fold, log)
-
-        def removed(corrector=found[k][0]):
-            ev = evaluate_trajectory(correct_sequence(corrector, val, test_dp, "posegraph",
-                                                      _sigma_v_mode(val, args.sigma_v))[0], val.gt)
-            return tuple(removed_pct(base[m], ev[m]) for m in ("seg_trans_pct", "seg_rot_millideg_per_m"))
-        shares[k] = log.run("choose", f"{exp}, {name} with --trim {_trim_text(k)} on validation {fold.val}", removed)
+        shares[k] = log.run("choose", f"{exp}, {name} with --trim {_trim_text(k)} on validation {fold.val}",
+                            lambda c=found[k][0]: judge(c))
     k = best_choice(shares)
     chosen[(exp, "-".join(fold.test), name)] = (k, shares)
     corrector, what = found[k]
@@ -184,12 +192,11 @@ def _sigma_v_mode(data, wanted: str) -> str:
     return "training" if wanted == "training" or data.vo_covariances is None else "vo"
 
 
-def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict, chosen: dict | None = None) -> dict:
+def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict, chosen: dict) -> dict:
     """Every fold of ``exp`` (``folds``: :func:`dpclite.experiment.folds`, the same sequence ids in both
     experiments): ``{seq_id: {"gt", "length_m", "trajectories": {row_key: poses}}}``. With
     ``args.trim_choices`` each corrector's screen is chosen on the fold's validation sequence
     (:func:`_chosen_corrector`, recorded in ``chosen``)."""
-    chosen = {} if chosen is None else chosen
     from dpclite.learning.correct import apply_corrections, correct_sequence, fusion_covariances
     from dpclite.learning.dataset import load_sequences
     from dpclite.learning.dpcnet import PRESETS
@@ -209,10 +216,11 @@ def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict,
                        lambda: {d.seq_id: d for d in load_sequences(root, every, camera, size, progress=False)
                                 if d.seq_id in keep})
         models = {}
+        judge = _validation_judge(data[fold.val], test_dp, args.sigma_v) if args.trim_choices else None
         for name in CORRECTORS:
             if args.trim_choices:
                 models[name], status[f"{exp}/{fold_name}/{name}"] = _chosen_corrector(
-                    name, exp, args, camera, root, fold, data[fold.val], test_dp, log, chosen)
+                    name, exp, args, camera, root, fold, judge, log, chosen)
             else:
                 models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
                     name, _config(name, exp, args, camera, trim=args.trim), root, fold, log)
@@ -345,7 +353,7 @@ def command(args) -> str:
     if args.max_samples is not None:
         parts += ["--max-samples", str(args.max_samples)]
     if args.trim is not None:
-        parts += ["--trim", f"{args.trim:g}"]
+        parts += ["--trim", _trim_text(args.trim)]
     if getattr(args, "trim_choices", None):
         parts += ["--trim-choices", *map(_trim_text, args.trim_choices)]
     if args.test:
@@ -356,7 +364,32 @@ def command(args) -> str:
     return (env + " " if env else "") + shlex.join(parts)
 
 
-def readme(args, source: str, log: Stages, status: dict, total_s: float, folds, chosen: dict | None = None) -> str:
+def _screen_sentence(args) -> str:
+    """What README.md says of the gross-failure screen the correctors were trained with."""
+    if args.trim_choices:
+        return ("Each corrector's screen for the windows of gross VO failures was chosen per fold on the "
+                f"validation sequence, among `--trim-choices {' '.join(map(_trim_text, args.trim_choices))}` "
+                "(none: every window): the one whose fused correction removed the largest mean share of its "
+                "translational and rotational segment error there (below).")
+    if args.trim is None:
+        return "Every corrector was trained on every training window (as the paper)."
+    return (f"Every corrector was trained without the windows of gross VO failures (`--trim {_trim_text(args.trim)}`: "
+            "targets more than that many robust standard deviations from the median).")
+
+
+def _chosen_markdown(chosen: dict) -> list[str]:
+    """README.md's table of the screens chosen on validation (none when nothing was chosen)."""
+    if not chosen:
+        return []
+    rows = [f"| {e} | {t} | {n} | {_trim_text(k)} | "
+            + "; ".join(f"{_trim_text(c)}: {v[0]:.0f} / {v[1]:.0f}" for c, v in shares.items()) + " |"
+            for (e, t, n), (k, shares) in chosen.items()]
+    return ["## Screen chosen on validation", "",
+            "| experiment | test | corrector | chosen | % removed on validation (trans / rot) per screen |",
+            "|---|---|---|---|---|", *rows, ""]
+
+
+def readme(args, source: str, log: Stages, status: dict, total_s: float, folds, chosen: dict) -> str:
     per_stage: dict[str, float] = {}
     for stage, _, dt in log.done:
         per_stage[stage] = per_stage.get(stage, 0.0) + dt
@@ -371,20 +404,8 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float, folds, 
              f"Sigma_v of the pose graph (eq. 23): `--sigma-v {args.sigma_v}`, "
              + ("the VO's own covariance of every motion." if args.sigma_v == "vo" else
                 "the spread of the VO's frame-to-frame errors on the training sequences.") + " "
-             f"Networks' images: the {args.camera} pair. "
-             + (f"Each corrector's screen for the windows of gross VO failures was chosen per fold on the "
-                f"validation sequence, among `--trim-choices {' '.join(map(_trim_text, args.trim_choices))}` "
-                "(none: every window): the one whose fused correction removed the largest mean share of its "
-                "translational and rotational segment error there (below)." if args.trim_choices else
-                "Every corrector was trained on every training window (as the paper)." if args.trim is None else
-                f"Every corrector was trained without the windows of gross VO failures (`--trim {args.trim:g}`: "
-                "targets more than that many robust standard deviations from the median)."), "",
-             *(["## Screen chosen on validation", "",
-                "| experiment | test | corrector | chosen | % removed on validation (trans / rot) per screen |",
-                "|---|---|---|---|---|",
-                *(f"| {e} | {t} | {n} | {_trim_text(k)} | "
-                  + "; ".join(f"{_trim_text(c)}: {v[0]:.0f} / {v[1]:.0f}" for c, v in sh.items()) + " |"
-                  for (e, t, n), (k, sh) in (chosen or {}).items()), ""] if chosen else []),
+             f"Networks' images: the {args.camera} pair. " + _screen_sentence(args), "",
+             *_chosen_markdown(chosen),
              "## Folds", "", "| test | validation | training |", "|---|---|---|",
              *(f"| {', '.join(f.test)} | {f.val} | {', '.join(f.train)} |" for f in folds), "",
              "## Time per stage", "", "| stage | seconds |", "|---|---:|",

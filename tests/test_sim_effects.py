@@ -434,9 +434,11 @@ def test_scene_shadows_darken_the_ground_only_and_never_twice():
     e = np.radians(10.0)
     sun = np.array([0.0, np.sin(e), np.cos(e)])  # from behind the camera
     # a wall 1 m high, 7 m ahead, across the view: its shadow starts 7 m and ends 7 + 1 / tan(e) m ahead
-    wall = np.array([[[-30.0, 0.0, 7.0], [30.0, 0.0, 7.0], [30.0, -1.0, 7.0], [-30.0, -1.0, 7.0]]])
-    quads = wall + (np.maximum(-wall[..., 1] / sun[1], 0))[..., None] * sun
-    quads[..., 1] = 0
+    from dpclite.sim_render import QuadBuilder
+    qb = QuadBuilder()
+    qb.quad(np.array([-30.0, 0.0, 7.0]), np.array([60.0, 0.0, 0.0]), np.array([0.0, -1.0, 0.0]), (0.0, 0.0, -1.0),
+            "facade_brick", np.zeros(2))
+    quads = fx.scene_shadow_quads(qb.scene(), sun)
     T_cam_G = np.linalg.inv(T_G_c0)
     out = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, darkness=0.4)
     ratio = out / np.maximum(img.astype(np.float32), 1)

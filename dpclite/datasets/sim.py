@@ -403,12 +403,17 @@ def render_setup(params: SimParams):
     return cameras, T_cc0, P_render, P_nom, (W, H)
 
 
+def world_textures(params: SimParams):
+    """The textures a world of ``params`` is rendered with (the hard facades' extra ones when used)."""
+    return make_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
+
+
 def iter_frames(params: SimParams, index: int, world: World | None = None, sensor: "Sensor | None" = None,
                 stop: int | None = None):
     """``(i, {camera: uint8 image})`` for frames 0, 1, ... of sequence ``index``, exactly as written
     (gray HxW, colour RGB HxWx3); ``stop`` ends early (the auto-exposure needs the frames before)."""
     world = world if world is not None else build_world(params, index)
-    textures = make_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
+    textures = world_textures(params)
     cameras, T_cc0, _, P_true, (W, H) = render_setup(params)
     n = len(world.drive.poses) if stop is None else min(stop, len(world.drive.poses))
     noise_rng = np.random.default_rng([params.seed, index, 2])
@@ -429,7 +434,7 @@ def radiance_frame(params: SimParams, index: int, i: int, world: World | None = 
     with any light effect on): what :func:`iter_frames` exposes, without the frames before it that
     the auto-exposure needs. For looking at one effect's light (chapter 6)."""
     world = world if world is not None else build_world(params, index)
-    textures = make_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
+    textures = world_textures(params)
     cameras, T_cc0 = render_setup(params)[:2]
     return render_frame(world, textures, cameras, T_cc0, i, params.exposure_ms / 1000.0)
 
