@@ -7,7 +7,7 @@ per core (``DPCLITE_WORKERS`` sets the number). Prints the machine and the disk 
 first: on a shared machine other jobs slow every number down. The goal is about 5 minutes for all three on the 2-core
 course machine.
 
-    python benchmarks/dataset_bench.py [--preset kitti] [--sequences N] [--frames N] [--out DIR] [--keep]
+    python benchmarks/dataset_bench.py [--preset kitti] [--sequences N] [--frames N] [--scene-shadow X] [--out DIR] [--keep]
 """
 
 from __future__ import annotations
@@ -38,12 +38,14 @@ def main() -> None:
     parser.add_argument("--sequences", type=int, default=None, help="override the preset's number of sequences")
     parser.add_argument("--frames", type=int, default=None, help="override the preset's frames per sequence")
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--scene-shadow", type=float, default=None,
+                        help="add the scene's shadows (simulate --scene-shadow; in no preset)")
     parser.add_argument("--out", default=None, help="folder for the datasets (default: a temporary one)")
     parser.add_argument("--keep", action="store_true", help="keep the datasets")
     args = parser.parse_args()
     print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__} | {workers()} worker processes")
-    over = {k: v for k, v in (("n_sequences", args.sequences), ("n_frames", args.frames), ("seed", args.seed))
-            if v is not None}
+    over = {k: v for k, v in (("n_sequences", args.sequences), ("n_frames", args.frames), ("seed", args.seed),
+                              ("scene_shadow", args.scene_shadow)) if v is not None}
     base = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="dpclite-dataset-bench-"))
     base.mkdir(parents=True, exist_ok=True)
     print(disk_description(base))
@@ -62,12 +64,16 @@ def main() -> None:
         print(f"distort: {t_dist:7.1f} s", flush=True)
         t0 = time.perf_counter()
         seqs = [kitti.Sequence(root, sid) for sid in kitti.list_sequences(root)]
+        errors = []
         for seq, res in zip(seqs, run_vo_many(seqs, camera="gray")):
             ev = metrics.evaluate_trajectory(res.poses, seq.poses)
+            errors.append((ev["seg_trans_pct"], ev["seg_rot_millideg_per_m"]))
             print(f"  vo {seq.seq_id}: {metrics.trajectory_distances(seq.poses)[-1]:6.0f} m, "
                   f"segment errors {ev['seg_trans_pct']:.2f} % and {ev['seg_rot_millideg_per_m']:.1f} millideg/m",
                   flush=True)
         t_vo = time.perf_counter() - t0
+        mean_t, mean_r = (metrics.finite_mean(e) for e in zip(*errors))
+        print(f"  vo mean over the sequences: {mean_t:.2f} % and {mean_r:.1f} millideg/m")
         print(f"vo     : {t_vo:7.1f} s ({workers(len(seqs))} processes)")
         total = t_build + t_dist + t_vo
         print(f"total  : {total:7.1f} s ({total / 60:.1f} min; goal about 5 min)")
