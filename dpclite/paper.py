@@ -286,10 +286,24 @@ def build_tables(scores: dict, results: dict, kitti: bool, epochs: int) -> dict:
     return tables
 
 
-def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Path]:
-    import matplotlib
+#: matplotlib's built-in backends that open no window (a notebook's inline backend is a ``module://`` one)
+FILE_BACKENDS = ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")
 
-    matplotlib.use("Agg")
+
+def is_window_backend(backend: str) -> bool:
+    """Whether matplotlib's ``backend`` draws into a window toolkit (Tk, Qt, GTK, wx, macOS, web):
+    everything but the file backends and the ``module://`` ones such as a notebook's inline backend."""
+    name = backend.lower()
+    return not (name in FILE_BACKENDS or name.startswith("module://"))
+
+
+def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Path]:
+    """Figures 5-7 and the shares removed, written as PNGs under ``out`` and closed. Under a window
+    toolkit's backend they are drawn with Agg, and that backend is restored afterwards; any other backend
+    (a notebook's inline one, Agg) is left as it is, so a notebook that calls :func:`run` still shows its
+    own figures."""
+    import matplotlib.pyplot as plt
+
     from dpclite.evaluation import plots
     from dpclite.plotting import use_course_style
 
@@ -324,7 +338,15 @@ def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Pat
         written.append(plots.save(plots.removed_figure(tables_doc), out / "removed.png"))
         return written
 
-    return log.run("figures", "figures 5-7 and the shares removed", draw)
+    backend = plt.get_backend()
+    gui = is_window_backend(backend)
+    if gui:
+        plt.switch_backend("Agg")
+    try:
+        return log.run("figures", "figures 5-7 and the shares removed", draw)
+    finally:
+        if gui:
+            plt.switch_backend(backend)
 
 
 # --------------------------------------------------------------------------- README

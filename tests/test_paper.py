@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -311,3 +312,43 @@ def test_test_sequences_are_chosen_by_name_and_checked_before_any_work(tiny_worl
     assert "--test 01 03" in paper.command(args)
     args.test = None
     assert "--test" not in paper.command(args)
+
+
+def test_figures_leave_the_callers_matplotlib_backend(tmp_path):
+    """paper.run from a notebook draws its PNGs off screen, then hands the notebook its own backend back
+    (switching the process to Agg for good hid every later figure of chapter 9)."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    doc = json.loads(tables.tables_json({"table1": _table(kitti=False), "table2": _table(kitti=False, distorted=True)}))
+    for key in ("table1", "table2"):
+        for i, row in enumerate(doc[key]["sequences"]["02"]["rows"].values()):
+            row["seg_trans_pct"] = 2.0 * (1 + i)
+    before = matplotlib.get_backend()
+    plt.switch_backend("svg")  # a backend other than Agg: left as it is
+    try:
+        written = paper.figures({}, doc, tmp_path, paper.Stages(stream=io.StringIO()))
+        assert matplotlib.get_backend() == "svg"
+        assert [p.name for p in written] == ["removed.png"] and written[0].read_bytes()[:4] == b"\x89PNG"
+    finally:
+        plt.switch_backend(before)
+
+
+def test_figures_draw_off_screen_under_a_window_toolkit_and_restore_it(tmp_path, monkeypatch):
+    """Under a GUI backend the figures are drawn with Agg (no window, no display needed), then the caller's
+    backend comes back."""
+    import matplotlib.pyplot as plt
+
+    seen = []
+    monkeypatch.setattr(plt, "get_backend", lambda: "TkAgg")
+    monkeypatch.setattr(plt, "switch_backend", seen.append)
+    stages = paper.Stages(stream=io.StringIO())
+    monkeypatch.setattr(stages, "run", lambda stage, what, fn: seen.append("draw") or [])
+    paper.figures({}, {}, tmp_path, stages)
+    assert seen == ["Agg", "draw", "TkAgg"]
+
+
+def test_window_backends():
+    assert all(paper.is_window_backend(b) for b in ("TkAgg", "QtAgg", "qt5agg", "GTK4Agg", "MacOSX", "WXAgg", "nbAgg"))
+    assert not any(paper.is_window_backend(b) for b in ("Agg", "agg", "svg", "pdf", "cairo",
+                                                          "module://matplotlib_inline.backend_inline"))
