@@ -114,8 +114,11 @@ def main() -> int:
     if not args.notebook.is_file():
         print(f"{args.notebook}: no such notebook", file=sys.stderr)
         return 2
+    from machine_info import machine_description  # benchmarks/, beside this script
+
     from dpclite.course import run_notebook
 
+    print(machine_description(), flush=True)
     out = args.out or Path(tempfile.mkdtemp(prefix="dpclite-seed-checks-"))
     executed = out / "executed"
     executed.mkdir(parents=True, exist_ok=True)
