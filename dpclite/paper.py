@@ -286,26 +286,11 @@ def build_tables(scores: dict, results: dict, kitti: bool, epochs: int) -> dict:
     return tables
 
 
-#: matplotlib's built-in backends that open no window (a notebook's inline backend is a ``module://`` one)
-FILE_BACKENDS = ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")
-
-
-def is_window_backend(backend: str) -> bool:
-    """Whether matplotlib's ``backend`` draws into a window toolkit (Tk, Qt, GTK, wx, macOS, web):
-    everything but the file backends and the ``module://`` ones such as a notebook's inline backend."""
-    name = backend.lower()
-    return not (name in FILE_BACKENDS or name.startswith("module://"))
-
-
 def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Path]:
-    """Figures 5-7 and the shares removed, written as PNGs under ``out`` and closed. Under a window
-    toolkit's backend they are drawn with Agg, and that backend is restored afterwards; any other backend
-    (a notebook's inline one, Agg) is left as it is, so a notebook that calls :func:`run` still shows its
-    own figures."""
-    import matplotlib.pyplot as plt
-
+    """Figures 5-7 and the shares removed, written as PNGs under ``out`` and closed (drawn
+    :func:`dpclite.plotting.off_screen`, so a notebook that calls :func:`run` still shows its own figures)."""
     from dpclite.evaluation import plots
-    from dpclite.plotting import use_course_style
+    from dpclite.plotting import off_screen, use_course_style
 
     use_course_style()
     show = {"svo": "S-VO", "linear/posegraph": "S-VO + linear", "pose/posegraph": "S-VO + DPC-Net pose",
@@ -338,15 +323,8 @@ def figures(results: dict, tables_doc: dict, out: Path, log: Stages) -> list[Pat
         written.append(plots.save(plots.removed_figure(tables_doc), out / "removed.png"))
         return written
 
-    backend = plt.get_backend()
-    gui = is_window_backend(backend)
-    if gui:
-        plt.switch_backend("Agg")
-    try:
+    with off_screen():
         return log.run("figures", "figures 5-7 and the shares removed", draw)
-    finally:
-        if gui:
-            plt.switch_backend(backend)
 
 
 # --------------------------------------------------------------------------- README

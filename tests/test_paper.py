@@ -349,6 +349,8 @@ def test_figures_draw_off_screen_under_a_window_toolkit_and_restore_it(tmp_path,
 
 
 def test_window_backends():
-    assert all(paper.is_window_backend(b) for b in ("TkAgg", "QtAgg", "qt5agg", "GTK4Agg", "MacOSX", "WXAgg", "nbAgg"))
-    assert not any(paper.is_window_backend(b) for b in ("Agg", "agg", "svg", "pdf", "cairo",
+    from dpclite.plotting import is_window_backend
+
+    assert all(is_window_backend(b) for b in ("TkAgg", "QtAgg", "qt5agg", "GTK4Agg", "MacOSX", "WXAgg", "nbAgg"))
+    assert not any(is_window_backend(b) for b in ("Agg", "agg", "svg", "pdf", "cairo",
                                                           "module://matplotlib_inline.backend_inline"))
