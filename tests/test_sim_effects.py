@@ -352,7 +352,7 @@ def test_ego_shadow_falls_where_the_sun_puts_it():
     sun = np.array([0.0, np.sin(e), np.cos(e)])  # travelling forward and down
     poly = fx.ego_shadow_polygon(T_G_c0, sun)
     assert np.allclose(poly[:, 1], 0) and poly[:, 2].max() == pytest.approx(1.4 + 1.45 / np.tan(e), abs=1e-4)
-    out = fx.cast_ego_shadow(img, iz, cam.K, np.linalg.inv(T_G_c0), poly, darkness=0.5)
+    out = fx.cast_shadows(img, [fx.ego_shadow_darkness(iz, cam.K, np.linalg.inv(T_G_c0), poly, darkness=0.5)])
     ratio = out / np.maximum(img.astype(np.float32), 1)
     fx_, cx, fy, cy = cam.K[0, 0], cam.K[0, 2], cam.K[1, 1], cam.K[1, 2]
     z_far = 1.4 + 1.45 / np.tan(e)
@@ -376,7 +376,7 @@ def test_ego_shadow_darkens_the_ground_only_and_moves_with_the_car():
     poly = fx.ego_shadow_polygon(T_G_c0, sun)
     closer = iz.copy()
     closer[165:175, 290:320] *= 1.5  # an object standing in the shadow region, nearer than the ground
-    out = fx.cast_ego_shadow(img, closer, cam.K, np.linalg.inv(T_G_c0), poly, darkness=0.5)
+    out = fx.cast_shadows(img, [fx.ego_shadow_darkness(closer, cam.K, np.linalg.inv(T_G_c0), poly, darkness=0.5)])
     np.testing.assert_allclose(out[165:175, 290:320], img[165:175, 290:320])
     assert (out[176:, 290:320] < img[176:, 290:320]).all()
     # the same heading anywhere in G: the shadow sits in the same place in the camera
@@ -440,7 +440,7 @@ def test_scene_shadows_darken_the_ground_only_and_never_twice():
             "facade_brick", np.zeros(2))
     quads = fx.scene_shadow_quads(qb.scene(), sun)
     T_cam_G = np.linalg.inv(T_G_c0)
-    out = fx.cast_scene_shadows(img, iz, cam.K, T_cam_G, quads, darkness=0.4)
+    out = fx.cast_shadows(img, [fx.scene_shadow_darkness(iz, cam.K, T_cam_G, quads, darkness=0.4)])
     ratio = out / np.maximum(img.astype(np.float32), 1)
     fy, cy, cx = cam.K[1, 1], cam.K[1, 2], cam.K[0, 2]
     row = lambda z: int(cy + fy * 1.65 / z)
@@ -451,7 +451,7 @@ def test_scene_shadows_darken_the_ground_only_and_never_twice():
     assert np.allclose(ratio[:row(z_end) - 4, u], 1.0, atol=0.01)  # beyond the shadow (and the sky)
     closer = iz.copy()
     closer[row(10.5) - 3:row(10.5) + 3, u - 5:u + 5] *= 1.5  # an object in the shadow keeps its shading
-    out2 = fx.cast_scene_shadows(img, closer, cam.K, T_cam_G, quads, darkness=0.4)
+    out2 = fx.cast_shadows(img, [fx.scene_shadow_darkness(closer, cam.K, T_cam_G, quads, darkness=0.4)])
     np.testing.assert_allclose(out2[row(10.5) - 3:row(10.5) + 3, u - 5:u + 5],
                                img[row(10.5) - 3:row(10.5) + 3, u - 5:u + 5])
     # with the car's own shadow too (it reaches 1.4 + 1.45 / tan(e) = 9.6 m ahead, into the wall's):
@@ -459,7 +459,8 @@ def test_scene_shadows_darken_the_ground_only_and_never_twice():
     ego = fx.ego_shadow_polygon(T_G_c0, sun)
     both = fx.cast_shadows(img, [fx.scene_shadow_darkness(iz, cam.K, T_cam_G, quads, 0.4),
                                  fx.ego_shadow_darkness(iz, cam.K, T_cam_G, ego, 0.5)])
-    r_ego = fx.cast_ego_shadow(img, iz, cam.K, T_cam_G, ego, 0.5) / np.maximum(img.astype(np.float32), 1)
+    r_ego = (fx.cast_shadows(img, [fx.ego_shadow_darkness(iz, cam.K, T_cam_G, ego, 0.5)])
+             / np.maximum(img.astype(np.float32), 1))
     r_both = both / np.maximum(img.astype(np.float32), 1)
     assert r_both[row(8.0), u] == pytest.approx(0.5, abs=0.02) and r_both.min() >= 0.5 - 0.02
     assert np.allclose(np.minimum(ratio, r_ego), r_both, atol=1e-5)

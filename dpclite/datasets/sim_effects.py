@@ -21,7 +21,7 @@ the estimator or in a corrupted estimate:
 - **traffic** (:mod:`dpclite.sim_traffic`): vehicles that move on their own.
 - **car dynamics** (:func:`add_bumps`): fast pitch oscillations on road bumps, in the poses.
 - **hard texture** (:func:`retexture`): repetitive and almost textureless facades.
-- **sun and the car's own shadow** (:func:`ego_shadow_polygon`, :func:`cast_ego_shadow`): a
+- **sun and the car's own shadow** (:func:`ego_shadow_polygon`, :func:`ego_shadow_darkness`, :func:`cast_shadows`): a
   low sun (``sun_elevation_deg``, a random azimuth per sequence) casts the car's shadow on the
   road; it moves with the car, so its edge is a feature that does not move with the scene, and
   it swings round in turns. ``ego_shadow`` is the fraction of the light it takes away. When the
@@ -506,16 +506,15 @@ def scene_shadow_darkness(inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndar
                           darkness: float, penumbra_px: float = 1.0) -> np.ndarray | None:
     """The share of the light taken away at each pixel by the shadow parallelograms ``quads_G``
     (:func:`scene_shadow_quads`): ``darkness`` inside any of them on the ground, 0 elsewhere, edges
-    softened by ``penumbra_px``; float32 ``[H, W]``, or None where the camera sees no ground."""
+    softened by ``penumbra_px``; float32 ``[H, W]``, or None where it takes nothing away."""
     H, W = inv_depth.shape
-    ground = _ground_pixels(inv_depth, K, T_cam_G)
-    if ground is None:
-        return None
     mask = np.zeros((H, W), np.uint8)
     for uv16 in _shadow_pixels(K, T_cam_G, quads_G, W, H):  # one at a time: their union (cv2.fillPoly of
         cv2.fillConvexPoly(mask, uv16, 255, lineType=cv2.LINE_AA, shift=4)  # several cuts the overlaps out)
-    m = _soft(mask, penumbra_px) if mask.any() else mask.astype(np.float32) / 255.0
-    return float(darkness) * m * ground
+    ground = _ground_pixels(inv_depth, K, T_cam_G) if mask.any() else None
+    if ground is None:
+        return None
+    return float(darkness) * _soft(mask, penumbra_px) * ground
 
 
 def cast_shadows(img: np.ndarray, darkness_maps) -> np.ndarray:
@@ -528,20 +527,6 @@ def cast_shadows(img: np.ndarray, darkness_maps) -> np.ndarray:
         return out
     factor = 1.0 - (maps[0] if len(maps) == 1 else np.maximum.reduce(maps))
     return out * (factor[..., None] if out.ndim == 3 else factor)
-
-
-def cast_ego_shadow(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
-                    polygon_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
-    """``img`` with the ground pixels inside the car's shadow ``polygon_G`` darkened by ``1 - darkness``
-    (:func:`ego_shadow_darkness`; a vehicle standing in the shadow region keeps its own shading). Float32."""
-    return cast_shadows(img, [ego_shadow_darkness(inv_depth, K, T_cam_G, polygon_G, darkness, penumbra_px)])
-
-
-def cast_scene_shadows(img: np.ndarray, inv_depth: np.ndarray, K: np.ndarray, T_cam_G: np.ndarray,
-                       quads_G: np.ndarray, darkness: float, penumbra_px: float = 1.0) -> np.ndarray:
-    """``img`` with the ground pixels inside any of the scene's shadows ``quads_G`` darkened by
-    ``1 - darkness`` (:func:`scene_shadow_darkness`). Float32."""
-    return cast_shadows(img, [scene_shadow_darkness(inv_depth, K, T_cam_G, quads_G, darkness, penumbra_px)])
 
 
 def sun_in_view(K: np.ndarray, T_cam_G: np.ndarray, sun: np.ndarray, inv_depth: np.ndarray) -> bool:
