@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import copy
 import json
 import sys
 import tempfile
@@ -68,38 +67,36 @@ def recorded_source(source: str, cell: str) -> str:
 
 def recorded_notebook(nb: dict, seed: int, dump: Path) -> dict:
     """A copy of notebook ``nb`` (nbformat 4 JSON) for ``seed`` that writes its checks to ``dump``."""
-    out = copy.deepcopy(nb)
     code = lambda cid, source: dict(cell_type="code", id=cid, metadata={}, execution_count=None, outputs=[],  # noqa: E731
                                     source=source)
     cells = [code("seed-checks-patch", PATCH.format(seed=int(seed)))]
-    for i, cell in enumerate(out["cells"]):
+    for i, cell in enumerate(nb["cells"]):
         if cell["cell_type"] == "code":
             cell = dict(cell, outputs=[], execution_count=None,
                         source=recorded_source("".join(cell["source"]), cell.get("id", f"cell {i}")))
         cells.append(cell)
     cells.append(code("seed-checks-dump",
                       f"import json as _json\nfrom pathlib import Path as _Path\n_Path({str(dump)!r}).write_text(_json.dumps(_CHECKS))"))
-    out["cells"] = cells
-    return out
+    return dict(nb, cells=cells)
 
 
 def outcome_table(results: dict[int, list]) -> list[str]:
     """One line per check (in the order of the first seed's run): ok / NO per seed."""
     seeds = list(results)
-    counts: dict[int, dict] = {}
-    for seed, checks in results.items():  # the n-th time a check's text ran (asserts in loops)
+    outcomes: dict[int, dict] = {}  # seed -> {(check text, n-th time it ran: asserts in loops): ok}
+    for seed, checks in results.items():
         seen: dict[str, int] = {}
-        counts[seed] = {}
+        outcomes[seed] = {}
         for ok, what in checks:
             k = seen.get(what, 0)
             seen[what] = k + 1
-            counts[seed][(what, k)] = ok
-    keys = list(counts[seeds[0]]) + [k for s in seeds[1:] for k in counts[s] if k not in counts[seeds[0]]]
+            outcomes[seed][(what, k)] = ok
+    keys = list(outcomes[seeds[0]]) + [k for s in seeds[1:] for k in outcomes[s] if k not in outcomes[seeds[0]]]
     mark = lambda v: "ok " if v else ("NO " if v is not None else "-- ")  # noqa: E731
     lines = ["  ".join(f"seed {s}" for s in seeds) + "  check"]
     for key in keys:
-        lines.append("  ".join(f"{mark(counts[s].get(key)):<6}" for s in seeds) + f"  {key[0][:150]}")
-    failing = sum(any(counts[s].get(k) is False for s in seeds) for k in keys)
+        lines.append("  ".join(f"{mark(outcomes[s].get(key)):<6}" for s in seeds) + f"  {key[0][:150]}")
+    failing = sum(any(outcomes[s].get(k) is False for s in seeds) for k in keys)
     lines.append(f"{len(keys)} checks, {failing} failed for at least one seed")
     return lines
 
