@@ -162,6 +162,8 @@ def test_dataset_layout_colour_and_cache(marker_dataset):
     np.testing.assert_allclose(seq.gt_pose(0), np.eye(4), atol=1e-12)
     gray, rgb = seq.image(0, 0), seq.image(0, 2)
     assert gray.ndim == 2 and rgb.shape == (185, 613, 3)
+    # stored, not deflated (kitti.PNG_COMPRESSION): at least a byte a pixel and channel on disk
+    assert seq.image_path(0, 0).stat().st_size >= gray.size and seq.image_path(0, 2).stat().st_size >= rgb.size
     # colour order: the sky at the top centre is blue (B > R) once read back as RGB
     sky = rgb[:3, 250:350].reshape(-1, 3).astype(int)
     assert np.median(sky[:, 2] - sky[:, 0]) > 30

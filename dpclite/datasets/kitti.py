@@ -109,22 +109,32 @@ def png_size(path: Path) -> tuple[int, int]:
 
 # --------------------------------------------------------------------------- poses
 
-def png_flags(compression: int = 1) -> list[int]:
-    """OpenCV's PNG flags for :func:`write_png` (also for ``cv2.imencode``)."""
+#: zlib level of the PNGs the course writes (its datasets and distorted copies): 0 stores the pixels
+#: unfiltered and undeflated. On a half-resolution gray frame that encodes in 0.3 ms and decodes in
+#: 0.1 ms, against 1.7 and 0.9 ms at level 1 (Huffman only after the sub filter), at 1.6x the disk
+#: (114 against 64-71 KB a frame); ``benchmarks/sim_bench.py`` measures both.
+PNG_COMPRESSION = 0
+
+
+def png_flags(compression: int = PNG_COMPRESSION) -> list[int]:
+    """OpenCV's PNG flags for :func:`write_png` (also for ``cv2.imencode``): no row filter when the
+    pixels are stored (level 0: a filter only helps deflate), else Huffman only after the sub filter."""
     import cv2
 
+    if int(compression) == 0:
+        return [cv2.IMWRITE_PNG_COMPRESSION, 0, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
     return [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_STRATEGY,
             cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
 
-def write_png(path: str | os.PathLike, img: np.ndarray, compression: int = 1) -> Path:
+def write_png(path: str | os.PathLike, img: np.ndarray, compression: int = PNG_COMPRESSION) -> Path:
     """Write ``img`` (uint8, HxW or HxWx3 in OpenCV's BGR order) as a lossless PNG; returns the path.
 
-    zlib ``compression`` level with Huffman-only coding after the "sub" row filter: on the
-    course's rendered frames this encodes 1.7-2.6x and decodes 1.1-1.6x faster than OpenCV's
-    default adaptive filters at the same level, at about the same size (clean and kitti-preset
-    frames; ``benchmarks/sim_bench.py`` measures both); the pixels are the same. A failed write
-    raises OSError naming the file.
+    zlib ``compression`` level (:func:`png_flags`): by default (:data:`PNG_COMPRESSION`) the pixels
+    are stored; at a level > 0, Huffman-only coding after the "sub" row filter encodes 1.7-2.6x and
+    decodes 1.1-1.6x faster than OpenCV's default adaptive filters at the same level, at about the
+    same size (clean and kitti-preset frames; ``benchmarks/sim_bench.py`` measures both). The pixels
+    are the same at every level. A failed write raises OSError naming the file.
     """
     import cv2
 

@@ -91,7 +91,7 @@ class SimParams:
     # optional
     replay: tuple[str, ...] = ()  # KITTI pose files to replay (one sequence each) instead of random drives
     markers: int = 0  # marker boards along the route (for the geometry check); 0 = none
-    png_compression: int = 1
+    png_compression: int = kitti.PNG_COMPRESSION  # zlib level of the written PNGs (0: stored)
     # physical effects (dpclite.sim_effects; all off = the clean preset)
     rig_rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rad, right cameras' true rotation (about x, y, z)
     rig_baseline_scale: float = 1.0  # true baselines = this x the nominal (calib.txt) ones
