@@ -182,6 +182,10 @@ def test_distort_dataset_keeps_layout_and_calibration(tmp_path, rng):
     (folder / "image_1" / "000002.png").unlink()
     distort_dataset(src, tmp_path / "out")
     assert kitti.Sequence(out, "00").n_frames == 2
+    # an interrupted copy (its manifest not yet written) is ours: the next call finishes it, not refuses it
+    (out / "manifest.json").unlink()
+    (out / "sequences" / "00" / "image_1" / "000001.png").unlink()
+    assert kitti.Sequence(distort_dataset(src, tmp_path / "out"), "00").frames_available(1) == 2
     # a foreign non-empty folder is not written into
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "notes.txt").write_text("mine")

@@ -281,11 +281,14 @@ def distort_dataset(src_root: str | Path, out_root: str | Path, sequences=None, 
             return out_root
     if out_root.resolve() == src_root:
         raise ValueError(f"--out {out_root} is the source dataset; write the distorted copy elsewhere")
-    if out_root.is_dir() and any(out_root.iterdir()) and not manifest_path.is_file() and not force:
+    ours = out_root / ".dpclite-distorted"  # written before the first frame: a half-written copy is ours too
+    if (out_root.is_dir() and any(out_root.iterdir()) and not (manifest_path.is_file() or ours.is_file())
+            and not force):
         raise FileExistsError(f"{out_root}: exists, is not empty and has no manifest.json of a distorted "
                               "dataset; not writing into it (use force=True / --force)")
     out_root.mkdir(parents=True, exist_ok=True)
     manifest_path.unlink(missing_ok=True)
+    ours.write_text("made by dpclite.distortion; safe to delete with the copy\n")
     for seq_id in seqs:  # no stale frames of an earlier, longer source
         shutil.rmtree(out_root / "sequences" / seq_id, ignore_errors=True)
     t0 = time.perf_counter()
