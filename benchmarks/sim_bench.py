@@ -57,7 +57,7 @@ def main() -> None:
             for k in pair:
                 img = render(world.scene, textures, cams[k], T_cc0[k] @ T_c0_G, colour=k >= 2)
                 if encode:
-                    cv2.imencode(".png", img if k < 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR), png_flags(1))
+                    cv2.imencode(".png", img if k < 2 else cv2.cvtColor(img, cv2.COLOR_RGB2BGR), png_flags())
             times.append(time.perf_counter() - t)
         return statistics.median(times)
 
@@ -68,11 +68,12 @@ def main() -> None:
     print(f"colour stereo pair    (cams 2/3): median {colour * 1e3:6.1f} ms  -> {1 / colour:5.1f} stereo frames/s")
     print(f"dataset frame (4 cams + PNG)    : median {full * 1e3:6.1f} ms  -> {1 / full:5.1f} frames/s")
 
-    # PNG: the course's flags (kitti.png_flags: Huffman only after the sub filter) against OpenCV's default
+    # PNG: the course's flags (kitti.png_flags: stored at its default level 0; Huffman only after the sub
+    # filter at level 1) against OpenCV's default
     frames = [render(world.scene, textures, cams[0], T_cc0[0] @ np.linalg.inv(world.drive.poses[i]))
               for i in range(0, args.frames, max(args.frames // 20, 1))]
-    for name, flags in (("course (kitti.png_flags)", png_flags(1)), ("OpenCV default, level 1",
-                                                                     [cv2.IMWRITE_PNG_COMPRESSION, 1])):
+    for name, flags in (("course, stored (png_flags())", png_flags()), ("course, level 1 (png_flags(1))", png_flags(1)),
+                        ("OpenCV default, level 1", [cv2.IMWRITE_PNG_COMPRESSION, 1])):
         t = time.perf_counter()
         bufs = [cv2.imencode(".png", f, flags)[1] for f in frames]
         t_enc = (time.perf_counter() - t) / len(frames)
@@ -80,7 +81,7 @@ def main() -> None:
         for b in bufs:
             cv2.imdecode(b, cv2.IMREAD_UNCHANGED)
         t_dec = (time.perf_counter() - t) / len(frames)
-        print(f"PNG {name:26s}: encode {t_enc * 1e3:5.2f} ms, decode {t_dec * 1e3:5.2f} ms, "
+        print(f"PNG {name:30s}: encode {t_enc * 1e3:5.2f} ms, decode {t_dec * 1e3:5.2f} ms, "
               f"{np.mean([len(b) for b in bufs]) / 1024:5.0f} KiB per gray image")
 
     # every effect of the kitti preset, grayscale pair (what the kitti preset writes), beside the clean pair

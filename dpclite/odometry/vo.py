@@ -537,7 +537,7 @@ def main(args: argparse.Namespace) -> int:
     seq = Sequence(args.data, args.sequence)
     res = run_vo(seq, args.frames, args.camera, cache=not args.no_cache, progress=True)
     if res.from_cache:
-        print(f"vo: read from the cache under data/cache/vo/ (pass --no-cache to recompute)", file=sys.stderr)
+        print("vo: read from the cache under data/cache/vo/ (pass --no-cache to recompute)", file=sys.stderr)
     write_poses(args.out, res.poses)
     summary = res.summary()
     if args.stats:
