@@ -370,12 +370,14 @@ def test_module_exports_the_contract():
 
 # --------------------------------------------------------------------------- writing images
 
+@pytest.mark.parametrize("compression", [kitti.PNG_COMPRESSION, 1])
 @pytest.mark.parametrize("shape", [(37, 53), (37, 53, 3)])
-def test_write_png_is_lossless_and_names_a_failure(tmp_path, rng, shape):
-    """The fast encoding (Huffman only, sub filter) keeps every pixel; a failed write names the file."""
+def test_write_png_is_lossless_and_names_a_failure(tmp_path, rng, shape, compression):
+    """Stored (the default) or deflated (Huffman only after the sub filter), every pixel is kept; a
+    failed write names the file."""
     img = rng.integers(0, 256, shape, dtype=np.uint8)
     img[:10] = 77  # flat rows too, where the filter and the Huffman coder behave differently
-    path = kitti.write_png(tmp_path / "a.png", img)
+    path = kitti.write_png(tmp_path / "a.png", img, compression)
     assert np.array_equal(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), img)
     with pytest.raises(OSError, match="no-such-folder"):
         kitti.write_png(tmp_path / "no-such-folder" / "b.png", img)
