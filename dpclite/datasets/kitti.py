@@ -110,9 +110,9 @@ def png_size(path: Path) -> tuple[int, int]:
 # --------------------------------------------------------------------------- poses
 
 #: zlib level of the PNGs the course writes (its datasets and distorted copies): 0 stores the pixels
-#: unfiltered and undeflated. On a half-resolution gray frame that encodes in 0.3 ms and decodes in
-#: 0.1 ms, against 1.7 and 0.9 ms at level 1 (Huffman only after the sub filter), at 1.6x the disk
-#: (114 against 64-71 KB a frame); ``benchmarks/sim_bench.py`` measures both.
+#: unfiltered and undeflated. A half-resolution gray frame then encodes in 0.14 ms and decodes in
+#: 0.23 ms, against 1.67 and 0.99 ms at level 1 (Huffman only after the sub filter), at about twice
+#: the disk (111 against 58 KiB; ``benchmarks/sim_bench.py``, 2026-12-18, the 2-core course machine).
 PNG_COMPRESSION = 0
 
 
