@@ -7,6 +7,9 @@ Nothing here hard-codes a user's folder: everything resolves from the repository
 - ``DPCLITE_KITTI``: the root of a full KITTI odometry download (the folder holding
   ``sequences/`` and ``poses/``); without it the course uses the excerpt or synthetic data.
 - ``DPCLITE_SCALE``: ``small`` (default, runs in CI on 2 cores) or ``full`` (paper scale).
+
+And one rule for the folders the course writes whole (a synthetic dataset, a distorted copy):
+:func:`may_build_in`.
 """
 
 from __future__ import annotations
@@ -80,3 +83,13 @@ def workers(tasks: int | None = None) -> int:
     else:
         n = min(os.cpu_count() or 1, 8)
     return max(1, min(n, tasks)) if tasks is not None else n
+
+
+def may_build_in(folder: Path, marker: str) -> bool:
+    """Whether a builder may (re)write ``folder``: it is absent or empty, or it holds the builder's
+    ``marker`` (written before its first file, so a half-built folder counts) or its
+    ``manifest.json`` (written last). Any other non-empty folder is someone else's."""
+    folder = Path(folder)
+    if not folder.is_dir() or not any(folder.iterdir()):
+        return True
+    return (folder / marker).is_file() or (folder / "manifest.json").is_file()

@@ -282,8 +282,7 @@ def distort_dataset(src_root: str | Path, out_root: str | Path, sequences=None, 
     if out_root.resolve() == src_root:
         raise ValueError(f"--out {out_root} is the source dataset; write the distorted copy elsewhere")
     ours = out_root / ".dpclite-distorted"  # written before the first frame: a half-written copy is ours too
-    if (out_root.is_dir() and any(out_root.iterdir()) and not (manifest_path.is_file() or ours.is_file())
-            and not force):
+    if not force and not paths.may_build_in(out_root, ours.name):
         raise FileExistsError(f"{out_root}: exists, is not empty and has no manifest.json of a distorted "
                               "dataset; not writing into it (use force=True / --force)")
     out_root.mkdir(parents=True, exist_ok=True)

@@ -641,13 +641,12 @@ def _subprocess_main(job: str) -> None:
 def _build(root: Path, p: SimParams, wanted: dict, progress: bool) -> Path:
     manifest_path = root / "manifest.json"
     ours = root / ".dpclite-synthetic"  # written before the first image: a half-built dataset is ours too
-    if root.is_dir() and any(root.iterdir()):
-        if not (manifest_path.is_file() or ours.is_file()):
-            raise FileExistsError(f"{root}: exists, is not empty and is not a synthetic dataset "
-                                  "(no manifest.json); not touching it")
-        for sub in ("sequences", "poses"):
-            shutil.rmtree(root / sub, ignore_errors=True)
-        manifest_path.unlink(missing_ok=True)
+    if not paths.may_build_in(root, ours.name):
+        raise FileExistsError(f"{root}: exists, is not empty and is not a synthetic dataset "
+                              "(no manifest.json); not touching it")
+    for sub in ("sequences", "poses"):
+        shutil.rmtree(root / sub, ignore_errors=True)
+    manifest_path.unlink(missing_ok=True)
     root.mkdir(parents=True, exist_ok=True)
     ours.write_text("made by dpclite.sim; safe to delete with the dataset\n")
     t0 = time.perf_counter()
