@@ -96,6 +96,8 @@ def normalise_seq_id(seq_id: int | str) -> str:
     raise ValueError(f"sequence id must be an integer or a string of digits like '06', got {seq_id!r}")
 
 
+# --------------------------------------------------------------------------- PNG images
+
 def png_size(path: Path) -> tuple[int, int]:
     """``(width, height)`` of a PNG read from its header (no decoding)."""
     path = Path(path)
@@ -106,8 +108,6 @@ def png_size(path: Path) -> tuple[int, int]:
     width, height = struct.unpack(">II", head[16:24])
     return int(width), int(height)
 
-
-# --------------------------------------------------------------------------- poses
 
 #: zlib level of the PNGs the course writes (its datasets and distorted copies): 0 stores the pixels
 #: unfiltered and undeflated. A half-resolution gray frame then encodes in 0.14 ms and decodes in
@@ -147,6 +147,8 @@ def write_png(path: str | os.PathLike, img: np.ndarray, compression: int = PNG_C
         raise OSError(f"{path}: could not write image")
     return path
 
+
+# --------------------------------------------------------------------------- poses
 
 def read_poses(path: str | os.PathLike, tol: float = ROTATION_TOL) -> np.ndarray:
     """Read a KITTI pose file: ``[N, 4, 4]`` float64, entry i is ``T_0i``.
