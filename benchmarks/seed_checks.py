@@ -81,7 +81,8 @@ def recorded_notebook(nb: dict, seed: int, dump: Path) -> dict:
 
 
 def outcome_table(results: dict[int, list]) -> list[str]:
-    """One line per check (in the order of the first seed's run): ok / NO per seed."""
+    """One line per check (in the order of the first seed's run, then those only later seeds ran):
+    ok / NO per seed, -- where a seed never ran it."""
     seeds = list(results)
     outcomes: dict[int, dict] = {}  # seed -> {(check text, n-th time it ran: asserts in loops): ok}
     for seed, checks in results.items():
@@ -91,7 +92,7 @@ def outcome_table(results: dict[int, list]) -> list[str]:
             k = seen.get(what, 0)
             seen[what] = k + 1
             outcomes[seed][(what, k)] = ok
-    keys = list(outcomes[seeds[0]]) + [k for s in seeds[1:] for k in outcomes[s] if k not in outcomes[seeds[0]]]
+    keys = list(dict.fromkeys(k for s in seeds for k in outcomes[s]))  # first seen first, each once
     mark = lambda v: "ok " if v else ("NO " if v is not None else "-- ")  # noqa: E731
     lines = ["  ".join(f"seed {s}" for s in seeds) + "  check"]
     for key in keys:

@@ -53,3 +53,11 @@ def test_outcome_table_aligns_repeated_checks_and_counts_failures():
     assert lines[0].split() == ["seed", "0", "seed", "1", "seed", "2", "check"]
     assert [ln.split()[:3] for ln in lines[1:4]] == [["ok", "ok", "ok"], ["ok", "ok", "ok"], ["ok", "NO", "--"]]
     assert lines[-1] == "3 checks, 1 failed for at least one seed"
+
+
+def test_outcome_table_lists_a_check_the_first_seed_never_ran_once():
+    """A check reached only by later seeds (a branch the first seed skipped) is one line, not one per seed."""
+    lines = seed_checks.outcome_table({0: [[True, "a"]], 1: [[True, "a"], [False, "late"]],
+                                       2: [[True, "a"], [True, "late"]]})
+    assert [ln.split()[:3] for ln in lines[1:-1]] == [["ok", "ok", "ok"], ["--", "NO", "ok"]]
+    assert lines[-1] == "2 checks, 1 failed for at least one seed"
