@@ -384,14 +384,11 @@ def test_write_png_is_lossless_and_names_a_failure(tmp_path, rng, shape, compres
 
 
 @pytest.mark.parametrize("shape", [(37, 53), (37, 53, 3)])
-def test_write_png_stores_the_pixels_uncompressed_by_default(tmp_path, rng, shape):
+def test_write_png_stores_the_pixels_uncompressed_by_default(tmp_path, shape):
     """The course's datasets trade disk for speed: by default the pixels are stored, not deflated
-    (at least a byte a pixel on disk, even for a flat image), and a compression level > 0 deflates."""
+    (at least a byte a pixel on disk, even for a flat image), and a compression level > 0 deflates
+    (that both keep every pixel: the test above)."""
     img = np.full(shape, 77, np.uint8)
-    stored = kitti.write_png(tmp_path / "stored.png", img)
     assert kitti.PNG_COMPRESSION == 0
-    assert stored.stat().st_size >= img.size
-    assert np.array_equal(cv2.imread(str(stored), cv2.IMREAD_UNCHANGED), img)
-    deflated = kitti.write_png(tmp_path / "deflated.png", img, compression=1)
-    assert deflated.stat().st_size < img.size / 4
-    assert np.array_equal(cv2.imread(str(deflated), cv2.IMREAD_UNCHANGED), img)
+    assert kitti.write_png(tmp_path / "stored.png", img).stat().st_size >= img.size
+    assert kitti.write_png(tmp_path / "deflated.png", img, compression=1).stat().st_size < img.size / 4

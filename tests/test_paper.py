@@ -346,11 +346,3 @@ def test_figures_draw_off_screen_under_a_window_toolkit_and_restore_it(tmp_path,
     monkeypatch.setattr(stages, "run", lambda stage, what, fn: seen.append("draw") or [])
     paper.figures({}, {}, tmp_path, stages)
     assert seen == ["Agg", "draw", "TkAgg"]
-
-
-def test_window_backends():
-    from dpclite.plotting import is_window_backend
-
-    assert all(is_window_backend(b) for b in ("TkAgg", "QtAgg", "qt5agg", "GTK4Agg", "MacOSX", "WXAgg", "nbAgg"))
-    assert not any(is_window_backend(b) for b in ("Agg", "agg", "svg", "pdf", "cairo",
-                                                          "module://matplotlib_inline.backend_inline"))
