@@ -91,11 +91,26 @@ def _camera(root: Path, wanted: str | None, log: Stages) -> str:
     return wanted or available
 
 
-def _config(name: str, exp: str, args, camera: str, trim: float | None = None):
+def _config(name: str, exp: str, args, camera: str, trim: float | None = None, seed: int | None = None):
     model, loss = CORRECTORS[name]
-    return experiment.train_config(model, loss, exp, camera=camera, epochs=args.epochs, seed=args.seed,
-                                   scale=args.scale, augment=args.augment, max_samples=args.max_samples,
-                                   trim=trim)
+    return experiment.train_config(model, loss, exp, camera=camera, epochs=args.epochs,
+                                   seed=args.seed if seed is None else seed, scale=args.scale, augment=args.augment,
+                                   max_samples=args.max_samples, trim=trim)
+
+
+def _trained(name: str, exp: str, args, camera: str, root: Path, fold, log: "Stages", trim: float | None):
+    """The corrector ``name`` (:func:`_corrector`); a network with ``--ensemble N`` > 1: the
+    :class:`dpclite.learning.ensemble.EnsembleCorrector` of the networks trained with seeds
+    ``--seed`` ... ``--seed + N - 1`` (each from the model cache, so a ``--seed S`` run's models are reused)."""
+    n = getattr(args, "ensemble", 1)
+    if n == 1 or CORRECTORS[name][0] in ("constant", "linear"):  # least squares have no seed
+        return _corrector(name, _config(name, exp, args, camera, trim=trim), root, fold, log)
+    from dpclite.learning.ensemble import EnsembleCorrector
+
+    found = [_corrector(name, _config(name, exp, args, camera, trim=trim, seed=args.seed + j), root, fold, log)
+             for j in range(n)]
+    return (EnsembleCorrector([c for c, _ in found]),
+            f"ensemble of {n} (seeds {args.seed}-{args.seed + n - 1}): " + "; ".join(w for _, w in found))
 
 
 def _trim_text(k: float | None) -> str:
@@ -155,7 +170,7 @@ def _chosen_corrector(name: str, exp: str, args, camera: str, root: Path, fold, 
     ``chosen[(exp, test, name)]`` records the choice and what each removed."""
     found, shares = {}, {}
     for k in args.trim_choices:
-        found[k] = _corrector(name, _config(name, exp, args, camera, trim=k), root, fold, log)
+        found[k] = _trained(name, exp, args, camera, root, fold, log, trim=k)
         shares[k] = log.run("choose", f"{exp}, {name} with --trim {_trim_text(k)} on validation {fold.val}",
                             lambda c=found[k][0]: judge(c))
     k = best_choice(shares)
@@ -222,8 +237,8 @@ def run_experiment(exp: str, root: Path, folds, args, log: Stages, status: dict,
                 models[name], status[f"{exp}/{fold_name}/{name}"] = _chosen_corrector(
                     name, exp, args, camera, root, fold, judge, log, chosen)
             else:
-                models[name], status[f"{exp}/{fold_name}/{name}"] = _corrector(
-                    name, _config(name, exp, args, camera, trim=args.trim), root, fold, log)
+                models[name], status[f"{exp}/{fold_name}/{name}"] = _trained(
+                    name, exp, args, camera, root, fold, log, trim=args.trim)
         for seq_id in fold.test:
             d = data[seq_id]
             mode = _sigma_v_mode(d, args.sigma_v)
@@ -348,6 +363,8 @@ def machine_description() -> str:
 def command(args) -> str:
     parts = ["python", "-m", "dpclite", "paper", "--scale", args.scale, "--out", str(args.out),
              "--epochs", str(args.epochs), "--camera", args.camera, "--sigma-v", args.sigma_v, "--seed", str(args.seed)]
+    if getattr(args, "ensemble", 1) != 1:
+        parts += ["--ensemble", str(args.ensemble)]
     if args.augment != "none":
         parts += ["--augment", args.augment]
     if args.max_samples is not None:
@@ -404,7 +421,11 @@ def readme(args, source: str, log: Stages, status: dict, total_s: float, folds, 
              f"Sigma_v of the pose graph (eq. 23): `--sigma-v {args.sigma_v}`, "
              + ("the VO's own covariance of every motion." if args.sigma_v == "vo" else
                 "the spread of the VO's frame-to-frame errors on the training sequences.") + " "
-             f"Networks' images: the {args.camera} pair. " + _screen_sentence(args), "",
+             f"Networks' images: the {args.camera} pair. " + _screen_sentence(args)
+             + ("" if args.ensemble == 1 else
+                f" Every network row is the mean correction of {args.ensemble} networks trained with seeds "
+                f"{args.seed}-{args.seed + args.ensemble - 1} (`--ensemble {args.ensemble}`; Sigma_c the mean of "
+                "theirs)."), "",
              *_chosen_markdown(chosen),
              "## Folds", "", "| test | validation | training |", "|---|---|---|",
              *(f"| {', '.join(f.test)} | {f.val} | {', '.join(f.train)} |" for f in folds), "",
@@ -432,6 +453,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "sequences (default, as python -m dpclite correct) or the VO's own, which count pixel "
                              "noise only and make the pose graph ignore even perfect corrections on distorted images")
     parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument("--ensemble", type=int, default=1, metavar="N",
+                        help="beyond the paper: every network row the mean correction of N networks trained with "
+                             "seeds --seed ... --seed + N - 1 (each cached, so earlier --seed runs are reused; "
+                             "default 1: one network, as the paper)")
     parser.add_argument("--augment", default="none", choices=["none", "mirror"],
                         help="networks' training augmentation (as python -m dpclite train; default none, the paper's)")
     parser.add_argument("--trim", type=float, default=None, metavar="K",
@@ -457,6 +482,7 @@ def main(args: argparse.Namespace) -> int:
         args.epochs = experiment.EPOCHS[args.scale]
     require_positive("--epochs", args.epochs)
     require_positive("--max-samples", args.max_samples)
+    require_positive("--ensemble", args.ensemble)
     require_trim(args.trim)
     if args.trim_choices is not None:
         if args.trim is not None:
@@ -510,7 +536,7 @@ def main(args: argparse.Namespace) -> int:
 def run(out: Path | str = "results", **options) -> Path:
     """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
     command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
-    ``seed``, ``augment``, ``max_samples``, ``trim``, ``trim_choices``, ``test``); the output folder is returned."""
+    ``seed``, ``ensemble``, ``augment``, ``max_samples``, ``trim``, ``trim_choices``, ``test``); the output folder is returned."""
     parser = argparse.ArgumentParser(prog="dpclite paper")
     add_arguments(parser)
     args = parser.parse_args([])

@@ -215,9 +215,24 @@ def test_train_and_correct_from_the_command_line(tiny_world, tmp_path, capsys, m
 
             windows = json.loads(stats.read_text())["windows"]
             assert [w["start"] for w in windows] == list(range(0, 36, 4)) and len(windows[0]["xi"]) == 6
-    capsys.readouterr()
+    # two networks of other seeds: --model A B corrects with the mean of their corrections
+    net2 = tmp_path / "net2.pt"
+    assert main(["train", "--data", root, "--train", "00", "--val", "01", "--camera", "gray", "--epochs", "1",
+                 "--seed", "1", "--out", str(net2)]) == 0
+    single = []
+    for model in (net, net2):
+        assert main(["correct", "--data", root, "--sequence", "02", "--model", str(model), "--fuse", "none",
+                     "--out", str(tmp_path / "one.txt"), "--stats", str(tmp_path / "one.json")]) == 0
+        single.append([w["xi"] for w in json.loads((tmp_path / "one.json").read_text())["windows"]])
+    assert main(["correct", "--data", root, "--sequence", "02", "--model", str(net), str(net2), "--fuse", "none",
+                 "--out", str(tmp_path / "both.txt"), "--stats", str(tmp_path / "both.json")]) == 0
+    both = json.loads((tmp_path / "both.json").read_text())
+    assert both["models"] == [str(net), str(net2)] and "the mean of 2 models" in capsys.readouterr().err
+    np.testing.assert_allclose([w["xi"] for w in both["windows"]], np.mean(single, axis=0), atol=1e-12)
     # bad input: one line, exit code 2
     for argv, needle in ((["correct", "--data", root, "--sequence", "07", "--model", str(net), "--out", "x.txt"], "07"),
+                         (["correct", "--data", root, "--sequence", "02", "--model", str(net), str(lin),
+                           "--out", "x.txt"], "kind"),
                          (["correct", "--data", root, "--sequence", "02", "--model", str(net), "--camera", "colour",
                            "--out", "x.txt"], "gray"),
                          (["correct", "--data", root, "--sequence", "02", "--model", str(tmp_path / "none.pt"),

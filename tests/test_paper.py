@@ -118,6 +118,7 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, monkeypatch, capsys):
     for argv, needle in ((["--kitti", str(tmp_path / "nowhere")], "nowhere"),
                          (["--kitti", str(tmp_path), "--epochs", "0"], "--epochs"),
                          (["--kitti", str(tmp_path), "--max-samples", "0"], "--max-samples"),
+                         (["--kitti", str(tmp_path), "--ensemble", "0"], "--ensemble"),
                          (["--kitti", str(tmp_path), "--trim", "0"], "--trim"),
                          (["--kitti", str(tmp_path), "--trim", "nan"], "--trim"),
                          (["--kitti", str(tmp_path), "--trim-choices", "none", "0"], "--trim-choices"),
@@ -191,6 +192,17 @@ def test_paper_end_to_end_and_a_second_run_reuses_the_models(tiny_world, tmp_pat
     assert "--trim-choices none 3" in readme and "chosen per fold on the validation sequence" in readme
     assert readme.count("chosen on validation 01") == 12  # 6 correctors x 2 experiments, one fold
     assert "## Screen chosen on validation" in readme and "| plain | 02 | pose |" in readme
+
+    # an ensemble of seeds 0 and 1: the seed-0 networks and the blind correctors reused, the seed-1 networks trained
+    out_e = tmp_path / "results-ensemble"
+    assert main(argv[:4] + [str(out_e), "--epochs", "1", "--ensemble", "2"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("reused") == 12 and err.count("trained") == 8 and "fitted" not in err
+    readme = (out_e / "README.md").read_text()
+    assert "--ensemble 2" in readme and "mean correction of 2 networks trained with seeds 0-1" in readme
+    assert readme.count("ensemble of 2 (seeds 0-1)") == 8  # pose, rotation, yaw, residual x 2 experiments
+    doc_e = json.loads((out_e / "tables.json").read_text())
+    assert doc_e["table1"]["sequences"]["02"]["rows"]["linear/posegraph"] == rows1["linear/posegraph"]
 
 
 def test_the_screen_is_chosen_by_the_mean_share_removed_on_validation():

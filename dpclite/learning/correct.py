@@ -9,6 +9,9 @@ them back into a full-rate trajectory:
   corrected one and the frames inside a window follow the VO;
 - ``--fuse posegraph`` (default): the correction and the window's VO motions are fused
   by pose-graph relaxation (eqs. 21-25, :mod:`dpclite.fusion.posegraph`).
+
+Several models of one kind (``--model A.pt B.pt``, e.g. trained with other seeds) correct with
+the mean of their corrections (beyond the paper, :mod:`dpclite.learning.ensemble`).
 """
 
 from __future__ import annotations
@@ -123,7 +126,9 @@ def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "pos
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, type=Path, help="dataset root (KITTI layout)")
     parser.add_argument("--sequence", required=True, metavar="NN")
-    parser.add_argument("--model", required=True, type=Path, metavar="MODEL.pt", help="from python -m dpclite train")
+    parser.add_argument("--model", required=True, type=Path, nargs="+", metavar="MODEL.pt",
+                        help="from python -m dpclite train; several of one kind (e.g. trained with other --seed): "
+                             "their mean correction (beyond the paper, dpclite.learning.ensemble)")
     parser.add_argument("--dp", type=int, default=4, help="test window length (default 4; the paper uses 3 when distorted)")
     parser.add_argument("--camera", default=None, choices=["gray", "colour"],
                         help="images the network sees (default: the model's; another is an error)")
@@ -146,25 +151,34 @@ def main(args: argparse.Namespace) -> int:
 
     if args.dp < 1:
         raise ValueError(f"--dp must be >= 1, got {args.dp}")
-    corrector = load_corrector(args.model)
+    members = [load_corrector(path) for path in args.model]
+    if len(members) == 1:
+        corrector = members[0]
+    else:
+        from dpclite.learning.ensemble import EnsembleCorrector
+
+        corrector = EnsembleCorrector(members)
+    model_name = " + ".join(map(str, args.model))
     from dpclite.learning.dpcnet import PRESETS
 
     camera, size = corrector.camera or "colour", corrector.size or PRESETS["small"].input_size
     if args.camera is not None and corrector.sees_images and args.camera != camera:
-        raise ValueError(f"--camera {args.camera}: {args.model} was trained on the {camera} images")
+        raise ValueError(f"--camera {args.camera}: {model_name} was trained on the {camera} images")
     if args.size is not None and corrector.sees_images and parse_hw(args.size) != tuple(size):
-        raise ValueError(f"--size {args.size}: {args.model} was trained on {size[0]}x{size[1]} images")
+        raise ValueError(f"--size {args.size}: {model_name} was trained on {size[0]}x{size[1]} images")
     data = load_sequence(args.data, args.sequence, camera if corrector.sees_images else None, tuple(size),
                          progress=True)
     poses, samples, xi = correct_sequence(corrector, data, args.dp, args.fuse, args.sigma_v)
     write_poses(args.out, poses)
     if args.stats:
-        args.stats.write_text(json.dumps(dict(model=str(args.model), kind=corrector.kind, target=corrector.target,
+        args.stats.write_text(json.dumps(dict(model=model_name, models=list(map(str, args.model)),
+                                              kind=corrector.kind, target=corrector.target,
                                               sequence=data.seq_id, dp=args.dp, fuse=args.fuse,
                                               windows=[dict(start=int(s), xi=x.tolist())
                                                        for s, x in zip(samples.start, xi)]), indent=1))
     print(f"wrote {len(poses)} corrected poses of sequence {data.seq_id} to {args.out} "
-          f"({len(samples)} windows of dp {args.dp}, {corrector.kind}, fuse {args.fuse})", file=sys.stderr)
+          f"({len(samples)} windows of dp {args.dp}, {corrector.kind}"
+          + (f", the mean of {len(members)} models" if len(members) > 1 else "") + f", fuse {args.fuse})", file=sys.stderr)
     return 0
 
 
