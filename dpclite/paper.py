@@ -43,6 +43,7 @@ from pathlib import Path
 
 from dpclite import experiment, paths
 from dpclite.cli import require_positive, require_trim
+from dpclite.learning.baselines import BLIND
 
 # name -> (TrainConfig.model, TrainConfig.loss)
 CORRECTORS = {"constant": ("constant", "se3"), "linear": ("linear", "se3"), "pose": ("dpcnet", "se3"),
@@ -102,8 +103,8 @@ def _trained(name: str, exp: str, args, camera: str, root: Path, fold, log: "Sta
     """The corrector ``name`` (:func:`_corrector`); a network with ``--ensemble N`` > 1: the
     :class:`dpclite.learning.ensemble.EnsembleCorrector` of the networks trained with seeds
     ``--seed`` ... ``--seed + N - 1`` (each from the model cache, so a ``--seed S`` run's models are reused)."""
-    n = getattr(args, "ensemble", 1)
-    if n == 1 or CORRECTORS[name][0] in ("constant", "linear"):  # least squares have no seed
+    n = args.ensemble
+    if n == 1 or CORRECTORS[name][0] in BLIND:  # least squares have no seed
         return _corrector(name, _config(name, exp, args, camera, trim=trim), root, fold, log)
     from dpclite.learning.ensemble import EnsembleCorrector
 
@@ -187,7 +188,7 @@ def _corrector(name: str, config, root: Path, fold, log: Stages):
 
     path = experiment.corrector_path(root, fold, config)
     state = experiment.corrector_state(path)
-    blind = config.model in ("constant", "linear")
+    blind = config.model in BLIND
     if state == "final":
         corrector = log.run("train", f"{path}: {name} reused (same config and data)", lambda: load_corrector(path))
         done = "reused"
@@ -363,7 +364,7 @@ def machine_description() -> str:
 def command(args) -> str:
     parts = ["python", "-m", "dpclite", "paper", "--scale", args.scale, "--out", str(args.out),
              "--epochs", str(args.epochs), "--camera", args.camera, "--sigma-v", args.sigma_v, "--seed", str(args.seed)]
-    if getattr(args, "ensemble", 1) != 1:
+    if args.ensemble != 1:
         parts += ["--ensemble", str(args.ensemble)]
     if args.augment != "none":
         parts += ["--augment", args.augment]

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dpclite.learning.ensemble import EnsembleCorrector
 from dpclite.learning.train import load_checkpoint
 
 
@@ -152,12 +153,7 @@ def main(args: argparse.Namespace) -> int:
     if args.dp < 1:
         raise ValueError(f"--dp must be >= 1, got {args.dp}")
     members = [load_corrector(path) for path in args.model]
-    if len(members) == 1:
-        corrector = members[0]
-    else:
-        from dpclite.learning.ensemble import EnsembleCorrector
-
-        corrector = EnsembleCorrector(members)
+    corrector = members[0] if len(members) == 1 else EnsembleCorrector(members)
     model_name = " + ".join(map(str, args.model))
     from dpclite.learning.dpcnet import PRESETS
 
