@@ -26,6 +26,7 @@ SUBCOMMANDS = {
     "vo": ("dpclite.odometry.vo", "run sparse stereo visual odometry on a sequence"),
     "train": ("dpclite.learning.train", "train a corrector (DPC-Net, or the blind constant/linear ones) on sequences"),
     "correct": ("dpclite.learning.correct", "correct a sequence's S-VO with a trained corrector"),
+    "headroom": ("dpclite.evaluation.headroom", "the most a blind correction fitted on a drive's own windows could remove of its error"),
     "paper": ("dpclite.paper", "the paper's experiments in one command: Tables I-II and figures 5-7 into results/"),
 }
 

@@ -128,20 +128,26 @@ def worst_frames(per_seq: dict[str, dict], k: int = 1) -> list[dict]:
     return rows[:k]
 
 
-def repair_worst_frames(run: dict, fraction: float = 0.01) -> dict:
-    """A copy of a :func:`vo_errors` run whose worst ``fraction`` of frame-to-frame motions (largest
-    translation error) are replaced by the true ones (``vo_poses``, ``per_frame`` and the scalar
-    errors recomputed; ``n_replaced`` added): the S-VO without its rare gross failures."""
+def repair_worst_motions(vo_poses, gt_poses, fraction: float = 0.01) -> tuple[np.ndarray, int]:
+    """The VO poses with their worst ``fraction`` of frame-to-frame motions (largest translation
+    error, :func:`frame_errors`) replaced by the true ones, and how many were replaced."""
     from dpclite.geometry.trajectory import poses_from_relative
 
     if not 0 <= fraction < 1:
         raise ValueError(f"fraction must be in [0, 1), got {fraction}")
-    rel = relative_from_poses(run["vo_poses"])
-    rel_gt = relative_from_poses(run["gt_poses"])
+    rel, rel_gt = relative_from_poses(vo_poses), relative_from_poses(gt_poses)
     k = int(round(fraction * len(rel)))
-    worst = np.argsort(run["per_frame"]["trans_m"])[::-1][:k]
+    worst = np.argsort(frame_errors(vo_poses, gt_poses)["trans_m"])[::-1][:k]
     rel[worst] = rel_gt[worst]
-    vo = poses_from_relative(rel)
+    return poses_from_relative(rel), k
+
+
+def repair_worst_frames(run: dict, fraction: float = 0.01) -> dict:
+    """A copy of a :func:`vo_errors` run whose worst ``fraction`` of frame-to-frame motions (largest
+    translation error) are replaced by the true ones (``vo_poses``, ``per_frame`` and the scalar
+    errors recomputed; ``n_replaced`` added): the S-VO without its rare gross failures
+    (:func:`repair_worst_motions`)."""
+    vo, k = repair_worst_motions(run["vo_poses"], run["gt_poses"], fraction)
     return {**run, **_scalar_errors(vo, run["gt_poses"]), "vo_poses": vo,
             "per_frame": frame_errors(vo, run["gt_poses"]), "n_replaced": k}
 
