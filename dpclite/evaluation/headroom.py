@@ -40,6 +40,10 @@ from dpclite.evaluation.ablation import repair_worst_motions
 #: The segment errors whose share removed is reported (translation %, rotation millideg/m).
 SEGMENT_KEYS = ("seg_trans_pct", "seg_rot_millideg_per_m")
 FUSES = ("none", "posegraph")
+#: Out of sample on real KITTI: the share of libviso2's segment errors (translation, rotation; test
+#: sequences 00, 02, 05) that a constant correction fitted on 05-10 removes, measured on the trajectories
+#: the authors' lab released (chapter 6).
+LIBVISO2_CONSTANT_REMOVED = {"00": (54, 67), "02": (59, 58), "05": (54, 74)}
 #: Added to the diagonals of the in-sample Sigma_v and Sigma_c (m^2, rad^2): keeps the pose graph
 #: well posed where a component never errs (an exact fit leaves zero residuals); far below any real VO's.
 COVARIANCE_FLOOR = 1e-12
