@@ -116,11 +116,23 @@ def test_repair_worst_motions_is_chapter_6s_repair(rng):
     assert k0 == 0 and np.allclose(same, vo)
 
 
+def test_headroom_is_numpy_only():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from dpclite.evaluation.headroom import headroom; "
+            "from dpclite.geometry.lie import se3_exp; from dpclite.geometry.trajectory import poses_from_relative; "
+            "x = np.zeros((99, 6)); x[:, 2] = 1.0; gt = poses_from_relative(se3_exp(x)); x[:, 2] = 1.02; "
+            "headroom(gt, poses_from_relative(se3_exp(x)), 4); print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
 def test_headroom_from_the_command_line(tiny_world, tmp_path, capsys):
     from dpclite.__main__ import main
 
     out = tmp_path / "h.json"
-    # the tiny world's drives are shorter than the shortest segment (100 m): use windows' end points only
+    # the tiny world's drives are shorter than the shortest segment (100 m): the shares are null, the layout is checked
     assert main(["headroom", "--data", str(tiny_world), "--sequence", "00", "01", "--dp", "4",
                  "--repair", "0.05", "--json", str(out)]) == 0
     doc = json.loads(out.read_text())

@@ -21,7 +21,8 @@ fitted elsewhere removes; it is not what one would get.
   headroom left once the gross failures are gone.
 
 ``python -m dpclite headroom --data ROOT --sequence NN ...`` prints it and writes ``--json``.
-numpy only (no torch).
+The functions are numpy only (no torch); the command reads the cached S-VO runs through
+``dpclite.learning.dataset``, which loads torch.
 """
 
 from __future__ import annotations
@@ -66,14 +67,6 @@ def _segment_errors(poses, gt) -> dict:
     return {k: ev[k] for k in (*SEGMENT_KEYS, "m_ate_trans_m", "n_segments")}
 
 
-def _removed(before: dict, after: dict) -> list[float]:
-    out = []
-    for k in SEGMENT_KEYS:
-        b, a = before[k], after[k]
-        out.append(100.0 * (1.0 - a / b) if math.isfinite(b) and math.isfinite(a) and b > 0 else math.nan)
-    return out
-
-
 def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0) -> dict:
     """The in-sample blind corrections of one drive and the share of its S-VO error they remove.
 
@@ -88,11 +81,13 @@ def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0) -> dict:
     :data:`COVARIANCE_FLOOR` on the diagonal).
 
     Returns ``{"dp", "repair", "n_repaired", "n_windows", "svo": {seg errors}, "constant" and
-    "linear": {"none"|"posegraph": {seg errors, "removed_pct": [trans, rot]}}, "bias_share": [6]}``.
+    "linear": {"none"|"posegraph": {seg errors, "removed_pct": [trans, rot]}}, "bias_share": [6]}``;
+    with ``repair`` > 0, ``svo`` is the repaired S-VO and the shares are of its errors.
     """
     from dpclite.fusion.posegraph import fuse_trajectory, replace_trajectory
     from dpclite.learning.baselines import ConstantCorrector, LinearCorrector
     from dpclite.learning.targets import correction_samples
+    from dpclite.evaluation.tables import removed_pct
     from dpclite.learning.train import residual_covariance
 
     if not isinstance(dp, (int, np.integer)) or dp < 1:
@@ -113,7 +108,7 @@ def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0) -> dict:
         sigma_c = np.asarray(residual_covariance(xi, windows.T_target)) + floor
         rows = {"none": replace_trajectory(vo, xi, int(dp)),
                 "posegraph": fuse_trajectory(vo, xi, int(dp), sigma_v, sigma_c)}
-        out[name] = {fuse: {**(e := _segment_errors(poses, gt)), "removed_pct": _removed(svo, e)}
+        out[name] = {fuse: {**(e := _segment_errors(poses, gt)), "removed_pct": [removed_pct(svo[k], e[k]) for k in SEGMENT_KEYS]}
                      for fuse, poses in rows.items()}
     return out
 
