@@ -46,7 +46,7 @@ def _errors_of_run(seq: Sequence, res) -> dict:
     gt = select_frames(seq.poses, *res.frames)
     inliers = [s["inliers"] for s in res.stats if s["status"] == "ok"]
     return {
-        **_scalar_errors(res.poses, gt),
+        **scalar_errors(res.poses, gt),
         "seq": seq.seq_id,
         "frames": list(res.frames),
         "length_m": float(trajectory_distances(gt)[-1]),
@@ -148,7 +148,7 @@ def repair_worst_frames(run: dict, fraction: float = 0.01) -> dict:
     errors recomputed; ``n_replaced`` added): the S-VO without its rare gross failures
     (:func:`repair_worst_motions`)."""
     vo, k = repair_worst_motions(run["vo_poses"], run["gt_poses"], fraction)
-    return {**run, **_scalar_errors(vo, run["gt_poses"]), "vo_poses": vo,
+    return {**run, **scalar_errors(vo, run["gt_poses"]), "vo_poses": vo,
             "per_frame": frame_errors(vo, run["gt_poses"]), "n_replaced": k}
 
 
@@ -194,9 +194,9 @@ def blind_corrections(root, train, test, dps=(3, 4, 5), test_dp: int = 4, camera
         vo, gt = runs[s]["vo_poses"], runs[s]["gt_poses"]
         # the non-overlapping windows are exactly the full windows that replace_trajectory corrects
         xi_hat = correction_samples(gt, vo, (test_dp,), "nonoverlapping", s).xi_vo
-        rows = {"svo": _scalar_errors(vo, gt)}
+        rows = {"svo": scalar_errors(vo, gt)}
         for name, model in models.items():
-            rows[name] = _scalar_errors(replace_trajectory(vo, model.predict(xi_hat), test_dp), gt)
+            rows[name] = scalar_errors(replace_trajectory(vo, model.predict(xi_hat), test_dp), gt)
         out["test"][s] = rows
         out["reduction"][s] = {name: {"trans_pct": _reduction(rows["svo"]["seg_trans_pct"], rows[name]["seg_trans_pct"]),
                                       "rot_pct": _reduction(rows["svo"]["seg_rot_millideg_per_m"],
@@ -207,7 +207,9 @@ def blind_corrections(root, train, test, dps=(3, 4, 5), test_dp: int = 4, camera
     return out
 
 
-def _scalar_errors(est, gt) -> dict:
+def scalar_errors(est, gt) -> dict:
+    """The scalar errors of a trajectory that chapter 6 reports: segment errors (eq. 32), per-pair errors
+    (frame gap 1), m-ATE (eq. 30) and the number of segments."""
     ev = metrics.evaluate_trajectory(est, gt)
     return {"seg_trans_pct": ev["seg_trans_pct"], "seg_rot_millideg_per_m": ev["seg_rot_millideg_per_m"],
             "pair_trans_pct": ev["rpe"]["1"]["trans_pct_pooled"], "pair_rot_deg": ev["rpe"]["1"]["rot_deg"],

@@ -36,11 +36,12 @@ from pathlib import Path
 import numpy as np
 
 from dpclite.evaluation import metrics
-from dpclite.evaluation.ablation import repair_worst_motions
+from dpclite.evaluation.ablation import repair_worst_motions, scalar_errors
 
 #: The segment errors whose share removed is reported (translation %, rotation millideg/m).
 SEGMENT_KEYS = ("seg_trans_pct", "seg_rot_millideg_per_m")
 FUSES = ("none", "posegraph")
+CORRECTORS = ("constant", "linear")
 #: Out of sample on real KITTI: the share of libviso2's segment errors (translation, rotation; test
 #: sequences 00, 02, 05) that a constant correction fitted on 05-10 removes, measured on the trajectories
 #: the authors' lab released (chapter 6).
@@ -62,17 +63,13 @@ def bias_share(xi: np.ndarray) -> np.ndarray:
         return np.where(second > 0, xi.mean(axis=0) ** 2 / second, np.nan)
 
 
-def _segment_errors(poses, gt) -> dict:
-    ev = metrics.evaluate_trajectory(poses, gt)
-    return {k: ev[k] for k in (*SEGMENT_KEYS, "m_ate_trans_m", "n_segments")}
-
-
-def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0) -> dict:
+def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0, seq_id: str = "") -> dict:
     """The in-sample blind corrections of one drive and the share of its S-VO error they remove.
 
     ``gt_poses``, ``vo_poses``: ``[M, 4, 4]`` poses of the same frames. ``dp``: the window length
     (the test dp: 4, or 3 on the distorted world). ``repair``: the fraction of the worst
     frame-to-frame motions replaced by the true ones before anything is fitted (0: none).
+    ``seq_id``: the drive's name in error messages.
 
     Both correctors are fitted by least squares on the drive's own non-overlapping windows
     (the test windows of ``correct`` and ``paper``) and applied to them. The pose graph uses
@@ -80,8 +77,9 @@ def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0) -> dict:
     the corrector's residuals on these windows: in-sample too (each plus
     :data:`COVARIANCE_FLOOR` on the diagonal).
 
-    Returns ``{"dp", "repair", "n_repaired", "n_windows", "svo": {seg errors}, "constant" and
-    "linear": {"none"|"posegraph": {seg errors, "removed_pct": [trans, rot]}}, "bias_share": [6]}``;
+    Returns ``{"dp", "repair", "n_repaired", "n_windows", "svo": {errors}, "constant" and
+    "linear": {"none"|"posegraph": {errors, "removed_pct": [trans, rot]}}, "bias_share": [6]}``, the
+    errors those of :func:`dpclite.evaluation.ablation.scalar_errors`;
     with ``repair`` > 0, ``svo`` is the repaired S-VO and the shares are of its errors.
     """
     from dpclite.fusion.posegraph import fuse_trajectory, replace_trajectory
@@ -96,19 +94,19 @@ def headroom(gt_poses, vo_poses, dp: int = 4, repair: float = 0.0) -> dict:
         raise ValueError(f"headroom: repair must be a fraction in [0, 1), got {repair!r}")
     gt = np.asarray(gt_poses, dtype=np.float64)
     vo, n_repaired = repair_worst_motions(vo_poses, gt, repair)
-    windows = correction_samples(gt, vo, (int(dp),), "nonoverlapping", min_samples=7)
-    steps = correction_samples(gt, vo, (1,), "all").xi_target
+    windows = correction_samples(gt, vo, (int(dp),), "nonoverlapping", seq_id=seq_id, min_samples=7)
+    steps = correction_samples(gt, vo, (1,), "all", seq_id=seq_id).xi_target
     floor = COVARIANCE_FLOOR * np.eye(6)
     sigma_v = steps.T @ steps / len(steps) + floor
-    svo = _segment_errors(vo, gt)
+    svo = scalar_errors(vo, gt)
     out = {"dp": int(dp), "repair": float(repair), "n_repaired": int(n_repaired), "n_windows": len(windows),
            "svo": svo, "bias_share": bias_share(windows.xi_target).tolist()}
-    for name, model in (("constant", ConstantCorrector()), ("linear", LinearCorrector())):
+    for name, model in zip(CORRECTORS, (ConstantCorrector(), LinearCorrector())):
         xi = model.fit(windows).predict(windows.xi_vo)
         sigma_c = np.asarray(residual_covariance(xi, windows.T_target)) + floor
         rows = {"none": replace_trajectory(vo, xi, int(dp)),
                 "posegraph": fuse_trajectory(vo, xi, int(dp), sigma_v, sigma_c)}
-        out[name] = {fuse: {**(e := _segment_errors(poses, gt)), "removed_pct": [removed_pct(svo[k], e[k]) for k in SEGMENT_KEYS]}
+        out[name] = {fuse: {**(e := scalar_errors(poses, gt)), "removed_pct": [removed_pct(svo[k], e[k]) for k in SEGMENT_KEYS]}
                      for fuse, poses in rows.items()}
     return out
 
@@ -117,7 +115,20 @@ def mean_removed(results: list[dict]) -> dict:
     """``{"constant"|"linear": {fuse: [trans, rot]}}``: the mean share removed over drives (finite ones)."""
     return {name: {fuse: [metrics.finite_mean([r[name][fuse]["removed_pct"][j] for r in results])
                           for j in range(len(SEGMENT_KEYS))] for fuse in FUSES}
-            for name in ("constant", "linear")}
+            for name in CORRECTORS}
+
+
+def measure(drives, dp: int = 4, repair: float = 0.01) -> dict:
+    """:func:`headroom` of each drive (anything with ``seq_id``, ``gt`` and ``vo``, such as
+    :class:`dpclite.learning.dataset.SequenceData`), as it is and, with ``repair`` > 0, repaired.
+
+    Returns ``{"dp", "repair", "sequences": {seq_id: {"as_is": ..., "repaired": ...}}, "mean": {tag:
+    :func:`mean_removed`}}``.
+    """
+    tags = {"as_is": 0.0, **({"repaired": repair} if repair > 0 else {})}
+    seqs = {d.seq_id: {tag: headroom(d.gt, d.vo, dp, f, d.seq_id) for tag, f in tags.items()} for d in drives}
+    return {"dp": dp, "repair": repair, "sequences": seqs,
+            "mean": {tag: mean_removed([v[tag] for v in seqs.values()]) for tag in tags}}
 
 
 # --------------------------------------------------------------------------- CLI
@@ -132,7 +143,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from dpclite.datasets.kitti import list_sequences
     from dpclite.evaluation.evaluate import json_ready
     from dpclite.learning.dataset import load_sequences
 
@@ -140,32 +150,22 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--dp must be >= 1, got {args.dp}")
     if not 0 <= args.repair < 1:
         raise ValueError(f"--repair must be a fraction in [0, 1), got {args.repair}")
-    present = set(list_sequences(args.data))
-    missing = [s for s in args.sequence if s not in present]
-    if missing:
-        raise FileNotFoundError(f"{args.data}: no sequence {', '.join(missing)} with poses and images "
-                                f"(present: {', '.join(sorted(present)) or 'none'})")
-    tags = {"as_is": 0.0, **({"repaired": args.repair} if args.repair > 0 else {})}
-    doc = {"data": str(args.data), "dp": args.dp, "repair": args.repair, "sequences": {}}
-    for d in load_sequences(args.data, args.sequence, None, progress=True):
-        try:
-            doc["sequences"][d.seq_id] = {tag: headroom(d.gt, d.vo, args.dp, f) for tag, f in tags.items()}
-        except ValueError as err:
-            raise ValueError(f"{args.data} sequence {d.seq_id}: {err}") from None
-    doc["mean"] = {tag: mean_removed([v[tag] for v in doc["sequences"].values()]) for tag in tags}
+    drives = load_sequences(args.data, args.sequence, None, progress=True)  # names a missing sequence
+    try:
+        doc = {"data": str(args.data), **measure(drives, args.dp, args.repair)}
+    except ValueError as err:
+        raise ValueError(f"{args.data}: {err}") from None
     print(f"headroom of the blind corrections, fitted in-sample (an oracle) on the dp {args.dp} windows: "
           "share of the S-VO's segment errors removed, translation / rotation %")
-    for tag, f in tags.items():
-        print(f"{'as is' if tag == 'as_is' else f'worst {100 * f:g} % of motions repaired'}:")
+    for tag, m in doc["mean"].items():
+        print("as is:" if tag == "as_is" else f"worst {100 * args.repair:g} % of motions repaired:")
         for s, v in doc["sequences"].items():
             row = v[tag]
             cells = "  ".join(f"{name} {fuse} {_pair(row[name][fuse]['removed_pct'])}"
-                              for name in ("constant", "linear") for fuse in FUSES)
+                              for name in CORRECTORS for fuse in FUSES)
             print(f"  {s}: S-VO {_pair([row['svo'][k] for k in SEGMENT_KEYS], '.2f')}  {cells}")
         if len(doc["sequences"]) > 1:
-            m = doc["mean"][tag]
-            print("  mean: " + "  ".join(f"{name} {fuse} {_pair(m[name][fuse])}"
-                                          for name in ("constant", "linear") for fuse in FUSES))
+            print("  mean: " + "  ".join(f"{name} {fuse} {_pair(m[name][fuse])}" for name in CORRECTORS for fuse in FUSES))
     if args.json:
         args.json.write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
