@@ -27,6 +27,7 @@ SUBCOMMANDS = {
     "train": ("dpclite.learning.train", "train a corrector (DPC-Net, or the blind constant/linear ones) on sequences"),
     "correct": ("dpclite.learning.correct", "correct a sequence's S-VO with a trained corrector"),
     "headroom": ("dpclite.evaluation.headroom", "the most a blind correction fitted on a drive's own windows could remove of its error"),
+    "decompose": ("dpclite.evaluation.decompose", "per drive, the share of a VO's segment errors a constant, a linear correction (fitted on the other drives) and repairing its worst 1 % of motions remove"),
     "paper": ("dpclite.paper", "the paper's experiments in one command: Tables I-II and figures 5-7 into results/"),
 }
 
