@@ -143,17 +143,23 @@ def models_dir() -> Path:
 
 def corrector_path(root: Path, fold: Fold, config) -> Path:
     """Where :func:`trained_corrector` keeps the model of ``config`` trained on ``fold`` of ``root``:
-    ``data/models/``, named by a key of the configuration, the fold and the data's content."""
+    ``data/models/``, named by a key of the configuration, the fold, the data's content and what training
+    makes of them (:func:`dpclite.learning.train.model_version`: bumped when the same configuration and data
+    train another model, so that an older cached one is not reused)."""
     from dataclasses import asdict
 
     from dpclite.cache import dataset_files, fingerprint
+    from dpclite.learning.train import model_version
 
     seqs = list(fold.train) + [fold.val]
     config_key = asdict(config)
     if config_key.get("trim") is None:  # added later: models trained before it keep their keys
         config_key.pop("trim", None)
-    key = fingerprint({"kind": "corrector", "config": config_key, "train": list(fold.train), "val": fold.val},
-                      files=dataset_files(root, seqs), root=root)
+    what = {"kind": "corrector", "config": config_key, "train": list(fold.train), "val": fold.val}
+    version = model_version(config)
+    if version != 1:  # added later: the models whose training has not changed since keep their keys
+        what["model_version"] = version
+    key = fingerprint(what, files=dataset_files(root, seqs), root=root)
     return models_dir() / f"{config.model}-{config.loss}-{config.camera}-{key[:16]}.pt"
 
 

@@ -64,6 +64,32 @@ def test_the_model_path_is_keyed_on_config_fold_and_content(tiny_world, tmp_path
     assert experiment.corrector_path(copy, fold, cfg) != a  # other content: another model
 
 
+def test_rotation_and_yaw_networks_are_keyed_anew_after_the_six_channel_block_and_the_weighted_yaw_loss(
+        tiny_world, tmp_path, monkeypatch):
+    """Models cached before the rotation and yaw networks kept six channels in their last 3x3 block (and before
+    the yaw loss was weighted by the inverse yaw variance) must not be reused; the pose networks and the blind
+    correctors did not change and keep their keys."""
+    from dataclasses import asdict
+
+    from dpclite.cache import dataset_files, fingerprint
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    fold = experiment.folds(tiny_world)[0]
+
+    def old_name(config):  # corrector_path's key before the model version
+        key = {k: v for k, v in asdict(config).items() if k != "trim" or v is not None}
+        h = fingerprint({"kind": "corrector", "config": key, "train": list(fold.train), "val": fold.val},
+                        files=dataset_files(tiny_world, list(fold.train) + [fold.val]), root=tiny_world)
+        return f"{config.model}-{config.loss}-{config.camera}-{h[:16]}.pt"
+
+    for model, loss, same in (("dpcnet", "yaw", False), ("dpcnet", "so3", False), ("dpcnet-residual", "yaw", False),
+                              ("dpcnet", "se3", True), ("dpcnet-residual", "se3", True), ("linear", "se3", True),
+                              ("constant", "se3", True)):
+        config = experiment.train_config(model, loss, camera="gray", scale="small")
+        name = experiment.corrector_path(tiny_world, fold, config).name
+        assert (name == old_name(config)) == same, (model, loss)
+
+
 class _Killed(Exception):
     pass
 

@@ -103,6 +103,61 @@ def test_paper_dpcnet_has_the_authors_layers():
     assert out.shape == (1, 6) and torch.equal(out, torch.zeros(1, 6))
 
 
+@pytest.mark.parametrize("preset", ["small", "paper"])
+@pytest.mark.parametrize("target, dim", [("pose", 6), ("rotation", 3), ("yaw", 1)])
+def test_the_last_3x3_block_keeps_six_channels_and_only_the_final_convolution_narrows(preset, target, dim):
+    """As the authors' network (utiasSTARS/dpc-net, net.py): the trunk's last 3x3 block has 6 channels for
+    every target; only the final convolution maps to the output's size. One channel there would let
+    Dropout2d silence the whole yaw signal in a tenth of the steps."""
+    with torch.device("meta"):  # the paper's network (about 196 M parameters) without allocating it
+        net = DPCNet(preset, in_channels=6 if target == "pose" else 3, target=target)
+    convs = [m for m in net.trunk.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs[-1].kernel_size == (3, 3) and convs[-1].out_channels == max(6, dim)
+    assert all(c.out_channels >= 6 for c in convs)
+    assert net.final.in_channels == convs[-1].out_channels and net.final.out_channels == dim
+    assert net.feature_shape[0] == max(6, dim)
+    drop = [m for m in net.trunk[-1] if isinstance(m, torch.nn.Dropout2d)]
+    assert len(drop) == 1  # dropout after the last 3x3 block, over its 6 channels
+
+
+def test_the_module_docstring_matches_the_layers():
+    """The final convolution of each preset covers what its input leaves (small 32 x 96: 1 x 2 cells, like the
+    paper's 120 x 400), and the paper preset's parameter count in the docstring is the course's count."""
+    import re
+
+    from dpclite.learning import dpcnet
+
+    doc = " ".join(dpcnet.__doc__.split())
+    for preset in ("small", "paper"):
+        for target in ("pose", "rotation", "yaw"):
+            with torch.device("meta"):
+                net = DPCNet(preset, in_channels=6 if target == "pose" else 3, target=target)
+            assert net.final.kernel_size == (1, 2) == net.feature_shape[1:], (preset, target)
+    small_claim = doc[doc.index("``small``"):]
+    assert "1 x 3" not in doc and "covers 1 x 2 cells" in small_claim, small_claim[:400]
+    with torch.device("meta"):
+        paper = DPCNet("paper", in_channels=6, target="pose")
+    stated = float(re.search(r"about ([0-9.]+) M parameters", doc).group(1))
+    assert abs(stated - n_parameters(paper) / 1e6) < 0.05, (stated, n_parameters(paper))
+
+
+def test_a_network_with_the_old_narrow_last_block_is_refused_with_a_clear_message():
+    from dpclite.learning.dpcnet import ARCHITECTURE_VERSION, from_config
+
+    assert ARCHITECTURE_VERSION >= 2
+    for target in ("rotation", "yaw"):
+        config = DPCNet("small", 3, target).config()
+        assert config["version"] == ARCHITECTURE_VERSION
+        assert from_config(config).config() == config
+        old = {k: v for k, v in config.items() if k != "version"}  # written before the version existed
+        with pytest.raises(ValueError, match="retrain"):
+            from_config(old)
+    # the pose network and the residual head did not change: their old checkpoints still load
+    for net in (DPCNet("small", 6, "pose"), DPCNet("small", 6, "yaw", residual_dim=6)):
+        old = {k: v for k, v in net.config().items() if k != "version"}
+        assert from_config(old).config() == net.config()
+
+
 def _fake_data(rng, seq_id, m=60, bias=1.03):
     gt, vo = _drive(rng, m, bias=bias, noise=0.002)
     frames = rng.integers(0, 256, (m, 2, *DPCNet("small").input_size, 3), dtype=np.uint8)
@@ -185,11 +240,79 @@ def test_a_nan_loss_stops_training_and_keeps_the_checkpoint(rng, tmp_path, monke
     assert out.read_bytes() == before
 
 
+@pytest.mark.parametrize("loss, target", [("yaw", "yaw"), ("so3", "rotation"), ("se3", "pose")])
+def test_the_loss_covariance_is_stored_and_a_loaded_model_reports_its_loss(rng, tmp_path, loss, target):
+    """Training weighs every loss by the inverse spread of the training targets (eqs. 2, 5-6, 17; for yaw the
+    1-D Sigma^-1, the inverse of their yaw variance) and stores that Sigma with the model ("covariance":
+    6x6, 3x3 or 1x1): a loaded model reports the same validation loss as training measured."""
+    from dpclite.learning.correct import LoadedCorrector
+    from dpclite.learning.losses import correction_covariance, yaw_variance
+    from dpclite.learning.targets import CorrectionSamples
+
+    train = [_fake_data(rng, "00", m=24)]
+    val = [_fake_data(rng, "01", m=24)]
+    out = tmp_path / "m.pt"
+    config = _config(loss=loss, epochs=1)
+    payload = train_network(train, val, config, out=out, progress=lambda m: None)
+    T = CorrectionSamples.concatenate([d.samples(config.dps, "all") for d in train]).T_target
+    want = {"yaw": [[yaw_variance(T)]], "rotation": correction_covariance(T[:, :3, :3]),
+            "pose": correction_covariance(T)}[target]
+    saved = load_checkpoint(out)
+    assert payload["target"] == saved["target"] == target
+    np.testing.assert_allclose(saved["covariance"], want, rtol=1e-10)
+    assert saved["covariance"] == payload["covariance"]
+    loaded = LoadedCorrector(saved)
+    np.testing.assert_allclose(loaded.loss_precision(), np.linalg.inv(want), rtol=1e-8)
+    v = val[0].samples((config.resolved_val_dp(),), "nonoverlapping")
+    assert loaded.loss(v, {"01": val[0].frames}) == pytest.approx(saved["best_val_loss"], rel=1e-4)
+    # the untrained network (the identity) on validation: about 1 + mean^2 / var for yaw, not ~1e-7 rad^2
+    assert saved["history"][0]["val_loss"] > 0.1
+
+
 def test_too_few_samples_is_a_clear_error(rng):
     train = [_fake_data(rng, "00", m=6)]
     val = [_fake_data(rng, "01", m=6)]
     with pytest.raises(ValueError, match="samples"):
         train_network(train, val, _config(dps=(5,), val_dp=5), progress=lambda m: None)
+
+
+@pytest.mark.slow
+def test_the_small_dpcnet_learns_a_planted_yaw_only_with_the_weighted_loss(rng):
+    """Yaw targets of spread 2e-4 rad that the images determine: weighted by the inverse yaw variance the
+    small DPC-Net fits them in a few hundred Adam steps (R^2 about 0.97); with the raw rad^2 loss its largest
+    gradient is ~2e-8, at Adam's epsilon (1e-8), and the fit stays at R^2 ~ 0."""
+    from dpclite.learning.corrector import NetworkCorrector, loss_value, target_precision, target_scale
+
+    torch.set_num_threads(2)
+    n = 96
+    x = torch.as_tensor(rng.normal(size=(n, 2, 3, 16, 48)).astype(np.float32))
+    z = x[:, 1].mean(dim=(1, 2, 3)) - x[:, 0].mean(dim=(1, 2, 3))  # the change of brightness over the window
+    yaws = 2e-4 * ((z - z.mean()) / z.std()).double().numpy() + 1e-5
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 0] = T[:, 2, 2] = np.cos(yaws)
+    T[:, 0, 2], T[:, 2, 0] = np.sin(yaws), -np.sin(yaws)
+    Tt = torch.as_tensor(T, dtype=torch.float32)
+    P = torch.as_tensor(target_precision(T, "yaw"), dtype=torch.float32)
+    r2, grad = {}, {}
+    for name, precision in (("weighted", P), ("raw", None)):
+        torch.manual_seed(0)
+        model = NetworkCorrector(DPCNet("small", 3, "yaw", input_size=(16, 48)), target_scale(T, "yaw"))
+        opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+        order = np.random.default_rng(1)
+        for step in range(200):
+            idx = torch.as_tensor(order.choice(n, 16, replace=False))
+            loss = loss_value(model.output(x[idx], None, None), Tt[idx], "yaw", precision)
+            opt.zero_grad()
+            loss.backward()
+            if step == 0:
+                grad[name] = max(float(p.grad.abs().max()) for p in model.parameters() if p.grad is not None)
+            opt.step()
+        model.eval()
+        with torch.no_grad():
+            pred = model.output(x, None, None)[:, 0].double().numpy()
+        r2[name] = 1 - np.mean((pred - yaws) ** 2) / np.var(yaws)
+    assert 1e-3 < grad["weighted"] < 1e3 and grad["raw"] < 1e-6, grad
+    assert r2["weighted"] > 0.5 and r2["raw"] < 0.2, r2
 
 
 @pytest.mark.slow

@@ -363,6 +363,93 @@ def test_yaw_loss_gradient_matches_finite_differences_across_the_seam(rng):
     assert torch.max(torch.abs(x.grad[6:] - torch.tensor([-0.03, 0.04], dtype=F64) * 2 / 8)) < 1e-9
 
 
+def test_yaw_loss_is_weighted_by_its_precision():
+    """``precision`` (1 / the training targets' yaw variance, the 1-D Sigma^-1 of eqs. 2 and 17) scales
+    the loss and its gradient; without it the loss is the plain mean squared error in rad^2."""
+    angles = torch.tensor([1e-4, -3e-4, 2e-4], dtype=F64)
+    T = np.stack([rot_y(float(a)) for a in angles])
+    pred = torch.zeros(3, dtype=F64)
+    plain = float(yaw_loss(pred, T))
+    assert abs(plain - float((angles ** 2).mean())) < 1e-9 * plain
+    var = 4e-8
+    for p in (1 / var, np.float64(1 / var), torch.tensor(1 / var), np.array([1 / var]), np.array([[1 / var]]),
+              torch.tensor([[1 / var]], dtype=torch.float32)):
+        x = pred.clone().requires_grad_(True)
+        loss = yaw_loss(x, T, precision=p)
+        assert abs(float(loss.detach()) - plain / var) < 1e-6 * plain / var, p
+        loss.backward()
+        assert torch.max(torch.abs(x.grad - 2 * (0 - angles) / 3 / var)) < 1e-6 * float(angles.abs().max()) / var
+    for bad in (0.0, -1.0, float("nan"), float("inf"), np.ones(2), np.eye(2)):
+        with pytest.raises(ValueError, match="precision"):
+            yaw_loss(pred, T, precision=bad)
+
+
+def test_yaw_variance_is_the_sample_variance_of_the_targets_yaw(rng):
+    from dpclite.learning.losses import yaw_variance
+
+    yaws = rng.normal(0.01, 2e-4, 50)
+    T = np.tile(np.eye(4), (50, 1, 1))
+    T[:, :3, :3] = np.stack([rot_y(a) @ rot_x(rng.normal(0, 1e-3)) for a in yaws])
+    var = yaw_variance(T)
+    assert isinstance(var, float) and abs(var - np.var(yaws, ddof=1)) < 1e-9 * var
+    assert abs(yaw_variance(T[:, :3, :3]) - var) < 1e-15 and abs(yaw_variance(torch.as_tensor(T)) - var) < 1e-15
+    # about their (circular) mean: targets either side of +-pi are 0.02 rad apart, not 2 pi
+    seam = np.stack([rot_y(math.pi - 0.01), rot_y(-math.pi + 0.01)])
+    assert abs(yaw_variance(seam) - 0.02 ** 2 / 2) < 1e-12
+    with pytest.raises(ValueError, match="at least 2"):
+        yaw_variance(T[:1])
+    with pytest.raises(ValueError, match="does not vary"):
+        yaw_variance(np.tile(rot_y(0.3), (5, 1, 1)))
+
+
+def test_the_weighted_yaw_loss_learns_a_yaw_target_of_a_fraction_of_a_milliradian(rng):
+    """Targets of spread 2e-4 rad: the raw mean squared error is ~4e-8 rad^2 and its gradients scale with it
+    (~1e-7 for this linear model, ~1e-8 and less in DPC-Net, at Adam's epsilon of 1e-8: see the slow test in
+    test_learning.py); weighted by the inverse variance (what training uses, ``target_precision``) the loss
+    starts near 1, its gradient is of order 1, and a few hundred Adam steps fit the target."""
+    from dpclite.learning.corrector import loss_value, target_precision, target_scale
+
+    torch.manual_seed(0)
+    n, k = 256, 8
+    feats = torch.as_tensor(rng.normal(size=(n, k)))
+    z = feats @ torch.as_tensor(rng.normal(size=k)) + 0.3 * torch.as_tensor(rng.normal(size=n))
+    yaws = 2e-4 * ((z - z.mean()) / z.std()).numpy() + 1e-4
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = np.stack([rot_y(a) for a in yaws])
+    precision = target_precision(T, "yaw")
+    assert np.allclose(precision, 1 / np.var(yaws, ddof=1), rtol=1e-9)
+    scale = torch.as_tensor(target_scale(T, "yaw"), dtype=torch.float32)
+    Tt = torch.as_tensor(T, dtype=torch.float32)
+    P = torch.as_tensor(precision, dtype=torch.float32)
+
+    def model():  # a linear model with the network's output scaling (NetworkCorrector), starting at zero
+        lin = torch.nn.Linear(k, 1)
+        torch.nn.init.zeros_(lin.weight)
+        torch.nn.init.zeros_(lin.bias)
+        return lin
+
+    def grad_size(lin, P_):
+        lin.zero_grad()
+        loss_value(lin(feats.float()) * scale, Tt, "yaw", P_).backward()
+        return max(float(p.grad.abs().max()) for p in lin.parameters())
+
+    lin = model()
+    weighted, plain = grad_size(lin, P), grad_size(lin, None)
+    assert 1e-2 < weighted < 1e2 and plain < 1e-6, (weighted, plain)
+    opt = torch.optim.Adam(lin.parameters(), lr=1e-2)
+    for _ in range(300):
+        idx = torch.as_tensor(rng.choice(n, 32, replace=False))
+        loss = loss_value(lin(feats[idx].float()) * scale, Tt[idx], "yaw", P)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        pred = (lin(feats.float()) * scale)[:, 0].double().numpy()
+    r2 = 1 - np.mean((pred - yaws) ** 2) / np.var(yaws)
+    assert r2 > 0.5, r2
+    assert float(loss_value(torch.as_tensor(pred[:, None]), T, "yaw", precision)) < 0.5  # it starts near 1
+
+
 def test_wrap_angle_range():
     a = torch.linspace(-10, 10, 2001, dtype=F64)
     w = wrap_angle(a)

@@ -65,6 +65,27 @@ class LoadedCorrector:
             self._torch = torch
         return self._model
 
+    def loss_precision(self) -> np.ndarray:
+        """``Sigma^-1`` of the model's loss, from the training targets' ``Sigma`` stored with it (``covariance``):
+        6x6 (pose), 3x3 (rotation) or 1x1 (yaw: the inverse of the targets' yaw variance)."""
+        cov = self.payload.get("covariance")
+        if cov is None:
+            raise ValueError(f"{self.source}: no loss covariance stored with the model (a yaw model trained before "
+                             f"the yaw loss was weighted); retrain it")
+        return np.linalg.inv(np.asarray(cov, dtype=np.float64))
+
+    def loss(self, samples, frames: dict | None = None) -> float:
+        """The model's training loss (eqs. 2-3, 17-18, or the weighted yaw loss) on ``samples``, weighted as in
+        training (:meth:`loss_precision`); the model in evaluation mode, as training's validation loss."""
+        import torch
+
+        from dpclite.learning.corrector import loss_value, target_coordinates
+
+        xi = torch.as_tensor(self.predict(samples, frames), dtype=torch.float64)
+        T = torch.as_tensor(samples.T_target, dtype=torch.float64)
+        P = torch.as_tensor(self.loss_precision(), dtype=torch.float64)
+        return float(loss_value(target_coordinates(xi, self.target), T, self.target, P))
+
     def predict(self, samples, frames: dict | None = None, batch_size: int = 128,
                 shuffle_images: np.random.Generator | None = None) -> np.ndarray:
         """``xi`` ``[N, 6]`` (float64) of every sample. ``frames``: seq id -> resized frames (networks only).
@@ -190,8 +211,8 @@ def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "trainin
     errors on the training sequences (stored with the model). ``sigma_v_scale``: a factor on
     Sigma_v (default 1; an inflation chosen on the validation sequence, never on a test one,
     for VO errors that are correlated across a window, chapter 8). Sigma_c: the second moment
-    of the corrector's residuals on the validation sequence (stored with the model; the
-    training targets' covariance when the validation set was too small).
+    of the corrector's residuals on the validation sequence (stored with the model; for a pose
+    corrector, the training targets' covariance when the validation set was too small).
     """
     p = corrector.payload
     scale = float(sigma_v_scale)
@@ -209,7 +230,9 @@ def fusion_covariances(corrector: LoadedCorrector, data, sigma_v: str = "trainin
         sv = np.asarray(p["vo_error_covariance"])
     else:
         raise ValueError(f"--sigma-v must be vo or training, got {sigma_v!r}")
-    sc = p.get("residual_covariance") or p.get("covariance")
+    sc = p.get("residual_covariance")
+    if sc is None and corrector.target == "pose":  # the training targets' Sigma is the pose graph's 6x6 only for pose
+        sc = p.get("covariance")
     if sc is None:
         raise ValueError(f"{corrector.source}: no correction covariance stored; use --fuse none")
     return scale * sv, np.asarray(sc)

@@ -7,7 +7,8 @@ output starts near unit size whatever its units), then read as
   backward, eq. 14) weighted by the inverse covariance of the training targets (eqs. 5-6);
 - ``rotation``: ``phi``; the correction is ``[[exp(phi^), 0], [0, 1]]``; loss: the SO(3)
   loss (eqs. 17-18);
-- ``yaw``: an angle about the camera's y axis; loss: the squared (wrapped) yaw error.
+- ``yaw``: an angle about the camera's y axis; loss: the squared (wrapped) yaw error weighted
+  by the inverse variance of the training targets' yaw (the 1-D ``Sigma^-1``, as eqs. 2 and 17).
 
 ``dpcnet-residual`` adds the output to a fixed :class:`LinearCorrector` prediction.
 Every variant returns the full 6-vector ``xi`` of its correction ``exp(xi^)`` (eq. 4),
@@ -90,19 +91,29 @@ def target_scale(T_targets: np.ndarray, target: str) -> np.ndarray:
     return np.where(s > 1e-9, s, 1e-3)
 
 
-def target_precision(T_targets: np.ndarray, target: str) -> np.ndarray | None:
-    """``Sigma^-1`` of the loss (eq. 2): the inverse covariance of the training targets (eqs. 5-6)."""
+def target_precision(T_targets: np.ndarray, target: str) -> np.ndarray:
+    """``Sigma^-1`` of the loss (eq. 2): the inverse covariance of the training targets (eqs. 5-6) in the
+    target's coordinates: 6x6 for pose, 3x3 for rotation (eq. 17), 1x1 for yaw (the inverse of the
+    targets' yaw variance, :func:`dpclite.learning.losses.yaw_variance`)."""
     if target == "pose":
         return np.linalg.inv(np.asarray(losses.correction_covariance(T_targets), dtype=np.float64))
     if target == "rotation":
         return np.linalg.inv(np.asarray(losses.correction_covariance(T_targets[:, :3, :3]), dtype=np.float64))
-    return None
+    if target == "yaw":
+        return np.array([[1.0 / losses.yaw_variance(T_targets)]])
+    raise ValueError(f"target must be one of {sorted(set(LOSSES.values()))}, got {target!r}")
+
+
+def target_coordinates(xi: torch.Tensor, target: str) -> torch.Tensor:
+    """The inverse of :func:`embed`: a correction's 6-vector ``xi`` in the target's coordinates (6, 3 or 1)."""
+    return _project(xi, target)
 
 
 def loss_value(out: torch.Tensor, T_target: torch.Tensor, target: str, precision: torch.Tensor | None) -> torch.Tensor:
-    """The paper's loss of a batch for the target kind (see the module docstring)."""
+    """The paper's loss of a batch for the target kind (see the module docstring). ``precision``: the
+    target's ``Sigma^-1`` (:func:`target_precision`); for yaw None gives the raw mean squared error."""
     if target == "pose":
         return losses.se3_geodesic_loss(out, T_target, precision)
     if target == "rotation":
         return losses.so3_geodesic_loss(out, T_target[:, :3, :3], precision)
-    return losses.yaw_loss(out[:, 0], T_target)
+    return losses.yaw_loss(out[:, 0], T_target, precision)

@@ -1,25 +1,28 @@
 """DPC-Net (paper, figure 2): a fully convolutional network from two stereo pairs to a
 Lie-algebra correction.
 
-Structure, as the paper and the authors' layers give it:
+Structure, as the paper and the authors' layers (utiasSTARS/dpc-net) give it:
 
 - a **tower** shared by the two time steps: the stereo pair of one instant stacked on
   channels (6 channels for RGB, 2 for gray; the left image alone for the monocular
   rotation/yaw variants), then 3x3 convolutions ``C -> 64`` (stride 2), ``64 -> 64``
   (stride 2), ``64 -> 128`` (stride 1);
 - the two towers' outputs concatenated on channels (256), then 3x3 convolutions with
-  stride 2 to 256, 512, 1024, 4096, 4096 and ``out_dim`` channels;
+  stride 2 to 256, 512, 1024, 4096, 4096 and 6 channels: 6 for every target (the authors'
+  pose, rotation and yaw networks all end their trunk so; a 1-channel block would let
+  dropout silence the whole yaw signal in a tenth of the steps);
 - every 3x3 convolution is followed by a PReLU and dropout; there is no pooling and no
   batch norm (downsampling is by stride);
 - a final linear convolution whose kernel covers what is left of the image (1 x 2 for a
-  120 x 400 input) maps to one vector: 6 numbers ``xi = [rho; phi]`` for pose, 3 ``phi``
-  for rotation, 1 yaw angle. It starts at zero, so the untrained network predicts the
-  identity correction exactly.
+  120 x 400 input) maps those 6 channels to one vector: 6 numbers ``xi = [rho; phi]`` for
+  pose, 3 ``phi`` for rotation, 1 yaw angle. It starts at zero, so the untrained network
+  predicts the identity correction exactly.
 
 Presets share this one code path: ``paper`` (the widths above, input 120 x 400, about
-196 M parameters) and ``small`` (the same layout, narrower and shallower, input 32 x 96,
+195.6 M parameters: 195,587,546 for the pose network on RGB pairs, the course's count; the
+paper gives none) and ``small`` (the same layout, narrower and shallower, input 32 x 96,
 under 1 M parameters, trainable on a laptop CPU: 32 x 96 costs 2.5x fewer multiply-adds than
-48 x 160 and its last convolution still covers 1 x 3 cells, like the paper's 1 x 2).
+48 x 160, and its final convolution covers 1 x 2 cells, as the paper's does).
 
 ``dpcnet-residual`` (beyond the paper) adds the VO's own estimate ``xi_hat`` late, after
 the convolutions: the image features and ``xi_hat`` go through a small head whose last
@@ -36,6 +39,12 @@ import torch
 from torch import nn
 
 OUTPUT_DIMS = {"pose": 6, "rotation": 3, "yaw": 1}
+#: Width of the trunk's last 3x3 block, for every target (the authors' layers): only the final
+#: convolution maps to the output's size. Never narrower than the output.
+LAST_BLOCK_WIDTH = 6
+#: Part of :meth:`DPCNet.config`. 2: the last 3x3 block has ``max(6, out_dim)`` channels; before, it
+#: had ``out_dim`` (1 for yaw, 3 for rotation: different layers, whose weights do not load).
+ARCHITECTURE_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -97,7 +106,7 @@ class DPCNet(nn.Module):
             h, w = _out_size(h, stride), _out_size(w, stride)
         self.tower = nn.Sequential(*layers)
         trunk, c = [], 2 * c
-        widths = (*p.trunk, out_dim) if not residual_dim else p.trunk
+        widths = (*p.trunk, max(LAST_BLOCK_WIDTH, out_dim)) if not residual_dim else p.trunk
         for width in widths:
             trunk.append(conv_block(c, width, 2, p.dropout))
             c = width
@@ -112,7 +121,7 @@ class DPCNet(nn.Module):
                                       nn.Linear(p.head_width, out_dim))
             last = self.head[-1]
         else:
-            self.final = nn.Conv2d(c, out_dim, (h, w))  # the 1x2 convolution of a 120x400 input
+            self.final = nn.Conv2d(c, out_dim, (h, w))  # 6 -> out_dim: the 1x2 convolution of a 120x400 input
             last = self.final
         nn.init.zeros_(last.weight)  # the untrained network predicts exactly zero (the identity correction)
         nn.init.zeros_(last.bias)
@@ -120,7 +129,8 @@ class DPCNet(nn.Module):
     def config(self) -> dict:
         """What :func:`from_config` needs to rebuild this network."""
         return dict(preset=asdict(self.preset), preset_name=self.preset_name, in_channels=self.in_channels,
-                    target=self.target, residual_dim=self.residual_dim, input_size=list(self.input_size))
+                    target=self.target, residual_dim=self.residual_dim, input_size=list(self.input_size),
+                    version=ARCHITECTURE_VERSION)
 
     def forward(self, images: torch.Tensor, xi_hat: torch.Tensor | None = None) -> torch.Tensor:
         if images.ndim != 5 or images.shape[1] != 2 or images.shape[2] != self.in_channels \
@@ -139,7 +149,18 @@ class DPCNet(nn.Module):
 
 
 def from_config(config: dict) -> DPCNet:
-    """Rebuild a :class:`DPCNet` from :meth:`DPCNet.config`."""
+    """Rebuild a :class:`DPCNet` from :meth:`DPCNet.config`.
+
+    A configuration without a version is of version 1, whose image-only rotation and yaw networks
+    narrowed the last 3x3 block to 3 and 1 channels: those are refused (their weights fit no
+    network this code builds); the pose network and the residual variants did not change and load.
+    """
+    version = config.get("version", 1)
+    narrowed = not config["residual_dim"] and OUTPUT_DIMS.get(config["target"], LAST_BLOCK_WIDTH) < LAST_BLOCK_WIDTH
+    if version != ARCHITECTURE_VERSION and (version != 1 or narrowed):
+        raise ValueError(f"a {config['target']} network of architecture version {version}: this code builds version "
+                         f"{ARCHITECTURE_VERSION} (the last 3x3 block keeps {LAST_BLOCK_WIDTH} channels for every "
+                         f"target); retrain the model")
     p = dict(config["preset"])
     preset = Preset(**{k: tuple(v) if isinstance(v, list) else v for k, v in p.items()})
     if config.get("preset_name") in PRESETS and PRESETS[config["preset_name"]] == preset:

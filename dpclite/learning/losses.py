@@ -11,8 +11,9 @@ Chapter 2 (``notebooks/02_se3_loss_jacobians.ipynb``) derives and checks everyth
   ``xi = 0``).
 - :func:`se3_error_jacobian` / :func:`so3_error_jacobian`: those Jacobians ``dg/dxi`` as
   matrices, to inspect and compare them.
-- :func:`yaw_angle` and :func:`yaw_loss`: the one-degree-of-freedom variant (paper,
-  section "Yaw").
+- :func:`yaw_angle`, :func:`yaw_variance` and :func:`yaw_loss`: the one-degree-of-freedom
+  variant (paper, section "Yaw"), its loss weighted by the inverse variance of the training
+  targets' yaw like eqs. 2 and 17 by the inverse covariance of eqs. 5-6.
 
 Tangent order is ``[rho; phi]`` (translation first); ``J`` is the left Jacobian (``notebooks/00_notation.md``).
 All Lie group operations come from :mod:`dpclite.lie`.
@@ -30,7 +31,7 @@ from dpclite.geometry import lie
 __all__ = [
     "JACOBIAN_METHODS", "correction_covariance", "se3_geodesic_loss", "so3_geodesic_loss",
     "se3_error", "so3_error", "se3_error_jacobian", "so3_error_jacobian",
-    "yaw_angle", "wrap_angle", "yaw_loss",
+    "yaw_angle", "wrap_angle", "yaw_variance", "yaw_loss",
 ]
 
 JACOBIAN_METHODS = ("method1", "method2")
@@ -302,12 +303,68 @@ def wrap_angle(a):
     return math.pi - np.remainder(math.pi - np.asarray(a), 2 * math.pi)
 
 
-def yaw_loss(yaw_pred: torch.Tensor, T_target) -> torch.Tensor:
-    """Mean squared yaw error ``mean_b wrap(yaw_pred_b - yaw(T*_b))^2`` (paper, section "Yaw").
+def yaw_variance(T_targets) -> float:
+    """Sample variance (``1/(N-1)``) of the target corrections' yaw about their mean: the 1-D analogue of
+    eqs. 5-6, whose inverse weights :func:`yaw_loss` (as eqs. 2 and 17 weight the pose and rotation losses).
+
+    ``T_targets``: ``[N, 4, 4]`` poses or ``[N, 3, 3]`` rotations, numpy or torch; their yaw from
+    :func:`yaw_angle`, in float64. The spread is taken about the circular mean and every deviation
+    wrapped to (-pi, pi], so targets either side of +-pi count as close. Returns a Python float.
+    Raises ValueError for fewer than 2 targets or yaws that do not vary (a variance of at most
+    :data:`SINGULAR_RTOL` times the largest squared yaw: equal up to rounding), which could not be
+    inverted into the loss's precision.
+    """
+    func = "yaw_variance"
+    if isinstance(T_targets, torch.Tensor):
+        T = T_targets.detach().to(torch.float64).cpu().numpy()
+    else:
+        T = np.asarray(T_targets, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] not in ((4, 4), (3, 3)):
+        raise ValueError(f"{func}: T_targets must be [N, 4, 4] poses or [N, 3, 3] rotations, "
+                         f"got shape {list(T.shape)}")
+    n = T.shape[0]
+    if n < 2:
+        raise ValueError(f"{func}: need at least 2 target corrections for a sample variance (1/(N-1)), got N = {n}")
+    yaw = yaw_angle(T)
+    centre = math.atan2(float(np.sin(yaw).mean()), float(np.cos(yaw).mean()))
+    dev = wrap_angle(yaw - centre)
+    dev = dev - dev.mean()  # the mean of eq. 6 (the circular one is only its starting point)
+    var = float(dev @ dev / (n - 1))
+    if not (var > 0 and var > SINGULAR_RTOL * float(np.abs(yaw).max()) ** 2):
+        raise ValueError(f"{func}: the {n} targets' yaw does not vary (variance {var:.3g} rad^2) and cannot be "
+                         f"inverted into the loss's precision; pass more targets, or more varied ones")
+    return var
+
+
+def _yaw_precision(precision, ref: torch.Tensor) -> torch.Tensor:
+    """``precision`` (a number, or any array or tensor of one element) as a 0-d tensor like ``ref``."""
+    p = _like(precision, ref, "precision")
+    if p.numel() != 1:
+        raise ValueError(f"yaw_loss: precision (1 / the yaw variance, the 1-D Sigma^-1) must be one number "
+                         f"(a scalar, [1] or [1, 1]), got shape {list(p.shape)}")
+    p = p.reshape(())
+    value = float(p.detach())
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"yaw_loss: precision (1 / the yaw variance) must be a positive finite number, got {value}")
+    return p
+
+
+def yaw_loss(yaw_pred: torch.Tensor, T_target, precision=None) -> torch.Tensor:
+    """Weighted mean squared yaw error ``mean_b p wrap(yaw_pred_b - yaw(T*_b))^2`` (paper, section "Yaw").
 
     ``yaw_pred`` ``[B]`` (torch, rad); ``T_target`` ``[B, 4, 4]`` or ``[B, 3, 3]`` (torch or numpy),
     its yaw from :func:`yaw_angle`. The difference is wrapped to (-pi, pi], so a prediction of
     ``pi - 0.1`` for a target of ``-pi + 0.1`` costs ``0.2^2``, not ``(2 pi - 0.2)^2``.
+
+    ``precision`` ``p``: the inverse of the training targets' yaw variance (:func:`yaw_variance`),
+    the 1-D ``Sigma^-1`` with which eqs. 2 and 17 weight the pose and rotation losses (eqs. 5-6);
+    a number, or an array or tensor of one element (``[1]``, ``[1, 1]``), positive and finite. It
+    makes the loss dimensionless: the untrained network's loss is about ``1 + mean^2 / var``
+    whatever the targets' spread, and its gradients are of order 1, where the raw loss of targets
+    spread by 2e-4 rad is ~1e-7 rad^2 and the small DPC-Net's gradients are ~1e-8 at most, at
+    Adam's epsilon (1e-8): its weights barely move (``tests/test_learning.py``). The factor is
+    ``p``, not the ``p / 2`` of eq. 2: the paper's yaw loss is a mean squared error, a constant
+    factor apart. ``None`` (the default): ``p = 1``, the raw mean squared error in rad^2.
     """
     if not isinstance(yaw_pred, torch.Tensor) or not yaw_pred.dtype.is_floating_point:
         raise TypeError("yaw_loss: yaw_pred must be a float torch tensor of shape [B]")
@@ -316,4 +373,5 @@ def yaw_loss(yaw_pred: torch.Tensor, T_target) -> torch.Tensor:
             or target.shape[1:] not in ((3, 3), (4, 4)):
         raise ValueError(f"yaw_loss: yaw_pred must be [B] and T_target [B, 4, 4] or [B, 3, 3]; "
                          f"got {list(yaw_pred.shape)} and {list(target.shape)}")
-    return (wrap_angle(yaw_pred - yaw_angle(target)) ** 2).mean()
+    mse = (wrap_angle(yaw_pred - yaw_angle(target)) ** 2).mean()
+    return mse if precision is None else _yaw_precision(precision, yaw_pred) * mse

@@ -5,8 +5,11 @@ each dp of ``--dp`` (3 4 5; 2 3 4 on distorted images), Adam (the paper: learnin
 1e-4, batch 64, 30 epochs; the small preset's default: rate 1e-3, batch 16, 8 epochs, so that
 its few hundred samples still give a few hundred optimiser steps), and the
 kept model is the epoch with the lowest loss on the validation sequence (non-overlapping
-windows at the test dp). The SE(3) loss is weighted by the inverse covariance of the
-training targets (eqs. 2, 5-6), which is stored with the model.
+windows at the test dp). Every loss is weighted by the inverse spread of the training targets
+in its own coordinates: the SE(3) loss by their 6x6 covariance (eqs. 2, 5-6), the SO(3) loss
+by that of their rotations (eq. 17), the yaw loss by their yaw variance (the 1-D Sigma);
+that Sigma is stored with the model (``covariance``: 6x6, 3x3 or 1x1), so that a loaded model
+reports the loss it was trained with (:meth:`dpclite.learning.correct.LoadedCorrector.loss`).
 
 Checkpoints (``--out MODEL.pt``) hold the weights of the best epoch, the preset, the
 covariance, the normalisations, a fingerprint of the training data, the epoch reached and
@@ -32,6 +35,7 @@ import numpy as np
 
 CHECKPOINT_FORMAT = "dpclite-corrector"
 CHECKPOINT_VERSION = 1
+NETWORKS = ("dpcnet", "dpcnet-residual")
 
 
 class TrainingError(ValueError):
@@ -67,6 +71,15 @@ class TrainConfig:
 
     def resolved_lr(self) -> float:
         return float(self.lr if self.lr is not None else (1e-4 if self.preset == "paper" else 1e-3))
+
+
+def model_version(config: "TrainConfig") -> int:
+    """What training makes of one configuration and data, as a number that changes when that does (part of the
+    model cache's key, :func:`dpclite.experiment.corrector_path`). 2: the rotation and yaw networks, since the
+    trunk's last 3x3 block keeps 6 channels for every target (:data:`dpclite.learning.dpcnet.ARCHITECTURE_VERSION`)
+    and the yaw loss is weighted by the inverse yaw variance (one rule for both: the residual rotation network,
+    which neither change touched, is keyed anew too). 1: the pose networks and the blind correctors, unchanged."""
+    return 2 if config.model in NETWORKS and config.loss in ("so3", "yaw") else 1
 
 
 def _device():
@@ -220,13 +233,13 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
         scale = target_scale(resid, target)
     else:
         scale = target_scale(train.T_target, target)
-    precision_np = target_precision(train.T_target, target)
-    covariance = None if precision_np is None else np.linalg.inv(precision_np)
+    precision_np = target_precision(train.T_target, target)  # Sigma^-1: 6x6, 3x3 or (yaw) 1x1
+    covariance = np.linalg.inv(precision_np)
     net = DPCNet(config.preset, channels, target, residual_dim=6 if linear is not None else 0, input_size=size)
     model = NetworkCorrector(net, scale, linear)
     device = _device()
     model.to(device)
-    precision = None if precision_np is None else torch.as_tensor(precision_np, dtype=torch.float32, device=device)
+    precision = torch.as_tensor(precision_np, dtype=torch.float32, device=device)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.resolved_lr(), weight_decay=config.weight_decay)
     fingerprint = data_fingerprint(train, frames)
     history: list[dict] = []
