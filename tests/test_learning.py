@@ -507,3 +507,54 @@ def test_train_trim_from_the_command_line(tiny_world, tmp_path, capsys, monkeypa
     capsys.readouterr()
     assert main(base + ["--trim", "0", "--out", str(tmp_path / "bad.pt")]) == 2
     assert "--trim" in capsys.readouterr().err
+
+
+def _old_normalisation(frames, mono):
+    """The formula ``Normalisation.fit`` had: every frame concatenated into one float64 array."""
+    pix = np.concatenate([f[:, :1] if mono else f for f in frames], axis=0).astype(np.float64)
+    c = pix.shape[-1]
+    return pix.reshape(-1, c).mean(axis=0), pix.reshape(-1, c).std(axis=0) + 1e-3
+
+
+@pytest.mark.parametrize("mono", [False, True])
+@pytest.mark.parametrize("channels", [3, 1])
+def test_the_image_normalisation_streams_to_the_concatenated_mean_and_std(rng, mono, channels):
+    from dpclite.learning.dataset import Normalisation
+
+    gt, vo = _drive(rng, 30)
+    samples = correction_samples(gt, vo, (3,), "all")
+    # sequences of different lengths, each with its own brightness (so the merge of their statistics counts)
+    frames = [np.clip(rng.normal(mu, 40, (m, 2, 12, 20, channels)), 0, 255).astype(np.uint8)
+              for m, mu in ((7, 40), (1, 200), (13, 128), (4, 90))]
+    norm = Normalisation.fit(frames, samples, mono)
+    mean, std = _old_normalisation(frames, mono)
+    np.testing.assert_allclose(norm.image_mean, mean, rtol=1e-9)
+    np.testing.assert_allclose(norm.image_std, std, rtol=1e-9)
+    assert norm.image_mean.shape == norm.image_std.shape == (channels,)
+    np.testing.assert_allclose(norm.xi_mean, samples.xi_vo.mean(axis=0))
+    # a sequence of constant frames: std 0 (+ the 1e-3 floor), as before
+    flat = [np.full((3, 2, 4, 5, channels), 17, dtype=np.uint8)]
+    np.testing.assert_allclose(Normalisation.fit(flat, samples, mono).image_std, 1e-3, rtol=1e-9)
+    with pytest.raises(ValueError, match="no frame"):
+        Normalisation.fit([np.zeros((0, 2, 4, 5, channels), np.uint8)], samples, mono)
+
+
+def test_the_image_normalisation_holds_one_frame_of_float64_at_a_time(rng):
+    """A KITTI fold at 120 x 400 RGB is about 55 GB as one float64 array: the fit streams over the frames."""
+    import tracemalloc
+
+    from dpclite.learning.dataset import Normalisation
+
+    gt, vo = _drive(rng, 30)
+    samples = correction_samples(gt, vo, (3,), "all")
+    frames = [rng.integers(0, 256, (m, 2, 32, 96, 3), dtype=np.uint8) for m in (40, 25, 30)]  # 1.75 MB of uint8
+    one_frame = 2 * 32 * 96 * 3 * 8  # bytes of one stereo frame in float64
+    concatenated = sum(f.size for f in frames) * 8
+    tracemalloc.start()
+    try:
+        Normalisation.fit(frames, samples, False)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    # one frame of float64 and numpy's fixed-size ufunc buffers (8192 elements), never two frames at once
+    assert peak < 2 * one_frame and peak < concatenated / 40, (peak, one_frame, concatenated)

@@ -90,10 +90,38 @@ class Normalisation:
 
     @staticmethod
     def fit(frames: list[np.ndarray], samples: CorrectionSamples, mono: bool) -> "Normalisation":
-        pix = np.concatenate([f[:, :1] if mono else f for f in frames], axis=0).astype(np.float64)
-        c = pix.shape[-1]
-        mean = pix.reshape(-1, c).mean(axis=0)
-        std = pix.reshape(-1, c).std(axis=0) + 1e-3
+        """The training set's statistics. ``frames``: each sequence's ``[M, 2, H, W, C]`` images (the left
+        camera's alone with ``mono``); the image mean and (population) std per channel, plus 1e-3.
+
+        The pixels are streamed, one frame at a time (a KITTI fold at 120 x 400 RGB is about 55 GB as
+        one float64 array): each frame's count, mean and sum of squared deviations in float64, merged
+        into the running ones by Chan et al.'s pairwise update, which is as accurate as the
+        two-pass formula on the whole array (no cancellation of large sums of squares)."""
+        n, mean, m2 = 0, None, None
+        for seq in frames:
+            for frame in seq:
+                x = (frame[:1] if mono else frame).astype(np.float64)  # the one frame of float64
+                c = x.shape[-1]
+                x = x.reshape(-1, c)
+                k = x.shape[0]
+                if k == 0:
+                    continue
+                fmean = x.mean(axis=0)
+                x -= fmean
+                np.square(x, out=x)
+                fm2 = x.sum(axis=0)
+                del x  # before the next frame's copy: never two at once
+                if mean is None:
+                    n, mean, m2 = k, fmean, fm2
+                    continue
+                delta = fmean - mean
+                total = n + k
+                mean = mean + delta * (k / total)
+                m2 = m2 + fm2 + delta ** 2 * (n * k / total)
+                n = total
+        if mean is None:
+            raise ValueError("Normalisation.fit: no frame to fit the image mean and spread on")
+        std = np.sqrt(m2 / n) + 1e-3
         xi_std = samples.xi_vo.std(axis=0)
         return Normalisation(mean, std, samples.xi_vo.mean(axis=0), np.where(xi_std > 1e-12, xi_std, 1.0))
 
