@@ -122,3 +122,48 @@ def test_colour_baseline_uses_true_camera_centres():
     assert abs(shortcut - colour.b) > 1e-3  # the shortcut would be wrong here
     with pytest.raises(ValueError, match="camera"):
         StereoCamera.from_sequence(seq, "infrared")
+
+
+# ---------------------------------------------------------------- the right row (libviso2's four numbers)
+CAM_ROW = replace(CAM_COLOUR, right_row=True)
+
+
+def test_right_row_projects_from_the_right_centre(rng):
+    """vR is the right camera's own pinhole row; on the gray pair (no y/z offset) it equals vL."""
+    p = random_points(rng, 50)
+    y = CAM_ROW.project(p)
+    assert y.shape == (50, 4) and CAM_ROW.measurement_size == 4 and CAM.measurement_size == 3
+    pr = p - np.array([CAM_ROW.b, CAM_ROW.by, CAM_ROW.bz])
+    assert np.allclose(y[:, 3], CAM_ROW.fy * pr[:, 1] / pr[:, 2] + CAM_ROW.cv, rtol=0, atol=1e-9)
+    assert np.allclose(y[:, :3], CAM_COLOUR.project(p), rtol=0, atol=1e-12)  # the first three unchanged
+    gray = replace(CAM, right_row=True).project(p)
+    assert np.allclose(gray[:, 3], gray[:, 1], rtol=0, atol=1e-9)
+
+
+def test_right_row_triangulates_from_the_left_row(rng):
+    """The fourth number never moves the point: it is triangulated from (uL, vL, uR), as libviso2 does."""
+    p = random_points(rng, 50)
+    y = CAM_ROW.project(p)
+    y_off = y.copy()
+    y_off[:, 3] += 3.0
+    assert np.allclose(CAM_ROW.triangulate(y_off), p, rtol=1e-12, atol=1e-10)
+
+
+def test_right_row_jacobians_match_finite_differences(rng):
+    p = random_points(rng, 20)
+    J = CAM_ROW.projection_jacobian(p)
+    assert J.shape == (20, 4, 3)
+    h = 1e-6
+    for k in range(3):
+        dp = np.zeros(3)
+        dp[k] = h
+        fd = (CAM_ROW.project(p + dp) - CAM_ROW.project(p - dp)) / (2 * h)
+        assert np.allclose(J[:, :, k], fd, rtol=1e-6, atol=1e-6)
+    T = se3_exp(np.array([0.1, -0.05, 1.2, 0.02, -0.03, 0.01]))
+    G = reprojection_jacobian(CAM_ROW, transform_points(T, p))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        fd = (CAM_ROW.project(transform_points(se3_exp(d) @ T, p))
+              - CAM_ROW.project(transform_points(se3_exp(-d) @ T, p))) / (2 * h)
+        assert np.allclose(G[:, :, k], fd, rtol=1e-5, atol=1e-5), f"column {k}"

@@ -367,3 +367,48 @@ def test_run_vo_many_matches_run_vo(tmp_path, monkeypatch):
         direct = run_vo(seq, cache=False)
         assert np.array_equal(direct.poses, r.poses)
         assert [s["status"] for s in direct.stats] == [s["status"] for s in r.stats]
+
+
+def test_right_row_covariance_counts_four_residuals(rng):
+    """s^2 = cost / (4N - 6) with the right row: pure noise of sigma on every number gives s^2 ~ sigma^2."""
+    from dataclasses import replace as _replace
+
+    from dpclite.odometry.vo import motion_covariance
+
+    cam4 = _replace(CAM, right_row=True)
+    p = np.column_stack([rng.uniform(-15, 15, 2000), rng.uniform(-3, 2, 2000), rng.uniform(4, 50, 2000)])
+    y = cam4.project(p) + rng.normal(0, 0.7, (2000, 4))
+    _, s2 = motion_covariance(cam4, np.eye(4), p, y)
+    assert s2 == pytest.approx(0.49 * 4 * 2000 / (4 * 2000 - 6), rel=0.05)
+
+
+def test_motion_gate_keeps_the_scene_when_a_vehicle_fills_the_view(rng):
+    """Traffic: 60 % of the matches lie on a vehicle close ahead that moves 1.5 m a frame against the
+    scene. Plain RANSAC follows the vehicle (it has the most inliers); with the motion gate round the
+    constant-velocity prediction (the true motion, 0.15 m off, as a braking car's) it keeps the scene."""
+    n_static, n_car = 120, 180
+    p_static = np.column_stack([rng.uniform(-15, 15, n_static), rng.uniform(-3, 2, n_static),
+                                rng.uniform(6, 50, n_static)])
+    p_car = np.column_stack([rng.uniform(-1.5, 1.5, n_car), rng.uniform(-1.2, 0.3, n_car), rng.uniform(9, 12, n_car)])
+    T = se3_exp(XI_TRUE)
+    T_car = se3_exp(np.array([0.0, 0.0, 1.5, 0.0, 0.0, 0.0])) @ T  # the vehicle's points as the camera sees them
+    y = np.vstack([CAM.project(transform_points(T, p_static)), CAM.project(transform_points(T_car, p_car))])
+    p = np.vstack([p_static, p_car])
+    T_pred = se3_exp(np.array([0.0, 0.0, 0.15, 0.0, 0.0, 0.0])) @ T
+    params = VOParams(right_row=False)
+    T_plain, _, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T_pred)
+    T_gated, inl, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T_pred, gate_frames=1)
+    assert pose_error(T_plain, T)[0] > 1.0  # locked onto the vehicle
+    assert pose_error(T_gated, T)[0] < 1e-6 and inl[:n_static].all() and not inl[n_static:].any()
+    # no gate without a prediction to trust, and none when switched off
+    T_off, _, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), VOParams(right_row=False, gate_m=0), T_pred,
+                                     gate_frames=1)
+    assert pose_error(T_off, T)[0] > 1.0
+
+
+def test_motion_gate_falls_back_when_nothing_inside_has_enough_inliers(rng):
+    """A prediction far from every hypothesis (the car started moving before the VO knew it) must not
+    freeze the estimate: with no hypothesis inside the gate holding min_inliers, the best of all wins."""
+    p, y, T = scene(rng, 200)
+    T_est, inl, _, _ = estimate_motion(CAM, p, y, rng, VOParams(right_row=False), np.eye(4), gate_frames=1)
+    assert pose_error(T_est, T)[0] < 1e-6 and inl.all()

@@ -9,7 +9,7 @@ sits at ``+b`` along the left camera's x axis (``notebooks/00_notation.md``). A 
 
     uL = fx X / Z + cu,   vL = fy Y / Z + cv,   uR = fx (X - b) / Z + cu
 
-(the right row vR equals vL after rectification, so it carries no information).
+(the right row vR equals vL after rectification, so on a perfect rig it carries no information).
 Its inverse (triangulation from the disparity ``d = uL - uR``) is ``Z = fx b / d``. A
 disparity error ``delta d`` moves the depth by ``Z^2 / (fx b) * delta d``: depth
 uncertainty grows as ``Z^2``.
@@ -20,8 +20,15 @@ P2/P3 put the right camera's centre a few mm off the left's in y and z too (on 0
 
     uR = fx (X - b) / (Z - bz) + cu,   Z = (fx b - (uR - cu) bz) / (uL - uR)
 
-(``by`` moves only vR, which is not measured). With ``by = bz = 0`` (the gray pair) this
-is the model above.
+(``by`` moves only vR). With ``by = bz = 0`` (the gray pair) this is the model above.
+
+**The right row** (``right_row=True``, libviso2's four-number measurement): ``y = (uL, vL, uR, vR)``
+with ``vR = fy (Y - by) / (Z - bz) + cv`` predicted from the point, while the point itself is still
+triangulated from ``(uL, vL, uR)`` alone. On a perfect rig ``vR = vL`` and nothing changes. On a
+real one the right image is a little rotated in its own plane against the left (a residual of the
+calibration): its rows tilt by that angle ``a``, ``vR - vL ~ a (uL - cu)``, and a frame-to-frame
+solve that predicts ``vR = vL`` can only explain the tilt by rolling the camera by about ``a / 2``,
+every frame, even standing still (chapter 6).
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ class StereoCamera:
     b: float  # baseline in metres, > 0 (right camera at +b along x)
     by: float = 0.0  # right camera centre minus left camera centre, y (m): 0 on an ideal rectified pair
     bz: float = 0.0  # ... and z (m); KITTI's colour pair has a few mm of each (module docstring)
+    right_row: bool = False  # also measure the right row vR (libviso2's four numbers; module docstring)
 
     def __post_init__(self):
         if not (self.fx > 0 and self.fy > 0 and self.b > 0):
@@ -67,24 +75,35 @@ class StereoCamera:
                    float(c[2]))
 
     @property
+    def measurement_size(self) -> int:
+        """Numbers per stereo measurement: 3 ``(uL, vL, uR)``, or 4 with ``right_row``."""
+        return 4 if self.right_row else 3
+
+    @property
     def K(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cu], [0.0, self.fy, self.cv], [0.0, 0.0, 1.0]])
 
     def project(self, p: np.ndarray) -> np.ndarray:
-        """``[..., 3]`` points in the left frame -> ``[..., 3]`` measurements ``(uL, vL, uR)``."""
+        """``[..., 3]`` points in the left frame -> ``[..., 3]`` measurements ``(uL, vL, uR)``
+        (``[..., 4]`` with ``vR`` last when ``right_row``)."""
         p = np.asarray(p, dtype=np.float64)
         inv_z = 1.0 / p[..., 2]
         uL = self.fx * p[..., 0] * inv_z + self.cu
         vL = self.fy * p[..., 1] * inv_z + self.cv
-        uR = self.fx * (p[..., 0] - self.b) / (p[..., 2] - self.bz) + self.cu  # from the right centre
-        return np.stack([uL, vL, uR], axis=-1)
+        inv_zr = 1.0 / (p[..., 2] - self.bz)  # from the right centre
+        uR = self.fx * (p[..., 0] - self.b) * inv_zr + self.cu
+        if not self.right_row:
+            return np.stack([uL, vL, uR], axis=-1)
+        vR = self.fy * (p[..., 1] - self.by) * inv_zr + self.cv
+        return np.stack([uL, vL, uR, vR], axis=-1)
 
     def triangulate(self, y: np.ndarray) -> np.ndarray:
         """``[..., 3]`` measurements ``(uL, vL, uR)`` -> points (the inverse ``g^-1`` of eq. 26).
 
+        A fourth number (``vR``) is ignored: the point comes from the left row, as in libviso2.
         Raises ValueError where the disparity ``uL - uR`` is not positive.
         """
-        y = np.asarray(y, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)[..., :3]
         d = y[..., 0] - y[..., 2]
         if np.any(d <= 0):
             raise ValueError(f"triangulate: {int(np.sum(d <= 0))} measurement(s) with disparity <= 0")
@@ -94,12 +113,12 @@ class StereoCamera:
         return np.stack([x, yy, z], axis=-1)
 
     def projection_jacobian(self, p: np.ndarray) -> np.ndarray:
-        """``d g / d p``: ``[..., 3]`` points -> ``[..., 3, 3]`` (rows uL, vL, uR)."""
+        """``d g / d p``: ``[..., 3]`` points -> ``[..., 3, 3]`` (rows uL, vL, uR; ``[..., 4, 3]`` with vR)."""
         p = np.asarray(p, dtype=np.float64)
         x, y, z = p[..., 0], p[..., 1], p[..., 2]
         iz = 1.0 / z
         iz2 = iz * iz
-        J = np.zeros(p.shape[:-1] + (3, 3))
+        J = np.zeros(p.shape[:-1] + (self.measurement_size, 3))
         J[..., 0, 0] = self.fx * iz
         J[..., 0, 2] = -self.fx * x * iz2
         J[..., 1, 1] = self.fy * iz
@@ -107,6 +126,9 @@ class StereoCamera:
         izr = 1.0 / (z - self.bz)  # inverse depth in the right camera
         J[..., 2, 0] = self.fx * izr
         J[..., 2, 2] = -self.fx * (x - self.b) * izr * izr
+        if self.right_row:
+            J[..., 3, 1] = self.fy * izr
+            J[..., 3, 2] = -self.fy * (y - self.by) * izr * izr
         return J
 
     def depth_std(self, z: np.ndarray, disparity_std: float = 1.0) -> np.ndarray:
@@ -142,5 +164,6 @@ def point_jacobian_left(q: np.ndarray) -> np.ndarray:
 
 
 def reprojection_jacobian(cam: StereoCamera, q: np.ndarray) -> np.ndarray:
-    """``d g(exp(delta^) T p) / d delta`` for ``q = T p``: ``[..., 3, 6]`` (eq. 28's Jacobian)."""
+    """``d g(exp(delta^) T p) / d delta`` for ``q = T p``: ``[..., 3, 6]`` (``[..., 4, 6]`` with the right
+    row; eq. 28's Jacobian)."""
     return cam.projection_jacobian(q) @ point_jacobian_left(q)

@@ -59,9 +59,11 @@ class StereoFeatures:
     def __len__(self) -> int:
         return len(self.left)
 
-    def measurements(self) -> np.ndarray:
-        """``[N, 3]`` float64 stereo measurements ``(uL, vL, uR)``."""
-        return np.column_stack([self.left[:, 0], self.left[:, 1], self.right[:, 0]]).astype(np.float64)
+    def measurements(self, right_row: bool = False) -> np.ndarray:
+        """``[N, 3]`` float64 stereo measurements ``(uL, vL, uR)``; ``[N, 4]`` with ``vR`` last when
+        ``right_row`` (:class:`dpclite.odometry.stereo_camera.StereoCamera`)."""
+        cols = [self.left[:, 0], self.left[:, 1], self.right[:, 0]] + ([self.right[:, 1]] if right_row else [])
+        return np.column_stack(cols).astype(np.float64)
 
 
 def image_is_degenerate(img: np.ndarray, min_std: float = 2.0) -> str | None:

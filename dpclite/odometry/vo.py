@@ -9,8 +9,12 @@ of libviso2:
    ``y_t+1`` at t+1; the image error of eqs. 26-27 is ``e = y_t+1 - g(T p)``,
    ``e ~ N(0, Sigma_y)``, with ``g`` the rectified stereo projection
    (``dpclite.stereo_camera``);
+   With ``VOParams.right_row`` (the default, libviso2's) the measurement ``y`` holds the right
+   image's row too, predicted from the point triangulated on the left row;
 3. 3-point RANSAC: each hypothesis is a few Gauss-Newton steps on 3 random matches,
-   all hypotheses solved and scored at once (vectorised);
+   all hypotheses solved and scored at once (vectorised); once the VO knows its velocity, a
+   **motion gate** keeps the winner within what a car can do in one frame of the
+   constant-velocity prediction, so a vehicle that fills the view cannot carry the estimate away;
 4. Gauss-Newton on all inliers (eq. 28) with the analytic Jacobian of ``g`` under a LEFT
    perturbation ``T <- exp(delta^) T`` (chapter 1, eq. 8), weighted by ``Sigma_y^-1``;
 5. the covariance of each estimate: the inverse Gauss-Newton Hessian of the final solve,
@@ -32,18 +36,18 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from dpclite.geometry.lie import se3_adjoint, se3_exp, se3_inv, so3_wedge
+from dpclite.geometry.lie import se3_adjoint, se3_exp, se3_inv, se3_log, so3_wedge
 from dpclite.geometry.trajectory import poses_from_relative, resolve_frames
 from dpclite.odometry.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
 from dpclite.odometry.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
 
-CACHE_VERSION = 3  # part of the cache key: bump it when the estimator's output changes (2: colour pair
-# modelled with the y and z offsets of its camera centres; 3: per-frame covariance)
+CACHE_VERSION = 4  # part of the cache key: bump it when the estimator's output changes (2: colour pair
+# modelled with the y and z offsets of its camera centres; 3: per-frame covariance; 4: the right row)
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,17 @@ class VOParams:
     # also use the reverse errors y_t - g(T^-1 g^-1(y_t+1)) in the final Gauss-Newton: measured
     # better on the synthetic world (segment error 0.27 -> 0.17 %), slightly worse on the real 06
     symmetric: bool = False
+    # measure the right image's row too and predict it from the point triangulated on the left row
+    # (libviso2's four-number measurement, dpclite.odometry.stereo_camera): on a rig whose right image
+    # is rotated in its own plane this makes the steady roll bias of real stereo VO (chapter 6)
+    right_row: bool = True
+    # the motion gate: once the VO knows its velocity, RANSAC picks the best hypothesis whose motion
+    # differs from the constant-velocity prediction by at most gate_m (m) and gate_rad (rad) a frame.
+    # A car cannot change its velocity by more in 0.1 s (10 m/s^2 is 0.1 m a frame); a vehicle passing
+    # close moves by metres against the scene, so the hypothesis that follows it falls outside.
+    # 0 switches it off; a gated frame with fewer than min_inliers falls back to the best of all.
+    gate_m: float = 0.3
+    gate_rad: float = 0.03
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -161,10 +176,11 @@ def motion_covariance(cam: StereoCamera, T: np.ndarray, p: np.ndarray, y: np.nda
     per match, 6 unknowns; eq. 27 with ``Sigma_l = sigma_l^2 I``), so only the relative
     weights of ``sigma_px`` matter. Returns ``(cov [6, 6], s^2)``; NaN when ``3N <= 6`` or
     the Hessian is singular. Only the forward errors of eq. 26 enter (also with
-    ``VOParams.symmetric``, whose reverse errors reuse the same measurements).
+    ``VOParams.symmetric``, whose reverse errors reuse the same measurements). With the right row
+    (``cam.right_row``) a match has 4 residuals, and ``4N - 6`` degrees of freedom.
     """
     n = len(p)
-    dof = 3 * n - 6
+    dof = cam.measurement_size * n - 6
     nan = np.full((6, 6), np.nan)
     if dof <= 0:
         return nan, float("nan")
@@ -196,11 +212,16 @@ def relative_covariance(relative: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 
 def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator, T0: np.ndarray | None = None,
-           hypotheses: int = 100, gn_steps: int = 4, inlier_px: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+           hypotheses: int = 100, gn_steps: int = 4, inlier_px: float = 2.0,
+           gate: tuple[float, float] | None = None, min_inliers: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """3-point RANSAC on stereo reprojection error; returns ``(T_best, inlier_mask)``.
 
     Every hypothesis is ``gn_steps`` Gauss-Newton steps on 3 random matches from ``T0``
     (identity by default); all hypotheses are solved and scored at once.
+
+    ``gate = (metres, radians)``: ``T0`` is a prediction, itself one more hypothesis, and the
+    winner is the hypothesis with the most inliers among those within the gate of it
+    (``|rho|, |phi|`` of ``log(T T0^-1)``), unless none there has ``min_inliers``: then the best of all.
     """
     n = len(p)
     if n < 3:
@@ -214,9 +235,17 @@ def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Gener
             T, _ = _gn_step(cam, T, ps, ys, damping=1e-6)
     good = np.all(np.isfinite(T.reshape(hypotheses, -1)), axis=1)
     T[~good] = np.eye(4)
+    if gate is not None:
+        T = np.concatenate([T, np.asarray(T0, dtype=np.float64)[None]])  # the prediction competes too
     e = stereo_residuals(cam, T, p[None], y[None])  # [H, N, 3]
     inl = np.einsum("...k,...k->...", e, e) < inlier_px**2
-    best = int(np.argmax(inl.sum(axis=1)))
+    count = inl.sum(axis=1)
+    if gate is not None:
+        dev = se3_log(T @ se3_inv(T0), check=False)
+        inside = (np.linalg.norm(dev[:, :3], axis=1) <= gate[0]) & (np.linalg.norm(dev[:, 3:], axis=1) <= gate[1])
+        if np.any(inside & (count >= min_inliers)):
+            count = np.where(inside, count, -1)
+    best = int(np.argmax(count))
     return T[best], inl[best]
 
 
@@ -239,15 +268,23 @@ def match_sigmas(cam: StereoCamera, y: np.ndarray, params: VOParams = VOParams()
 
 
 def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator,
-                    params: VOParams = VOParams(), T0: np.ndarray | None = None
+                    params: VOParams = VOParams(), T0: np.ndarray | None = None, gate_frames: int = 0
                     ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """RANSAC then Gauss-Newton on the inliers (eqs. 26-28).
+
+    ``gate_frames > 0``: ``T0`` is a trusted constant-velocity prediction over that many frames,
+    and RANSAC keeps within ``gate_frames`` times ``params.gate_m``, ``params.gate_rad`` of it
+    (:func:`ransac`; no gate where either is 0).
 
     Returns ``(T_t+1,t, inlier_mask, cost, cov)``: ``cost`` and ``cov``
     (:func:`motion_covariance`, left perturbation of ``T_t+1,t``) belong to the final solve,
     on the inliers it was solved on (the returned mask is re-selected after it).
     """
-    T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px)
+    gate = None
+    if gate_frames > 0 and T0 is not None and params.gate_m > 0 and params.gate_rad > 0:
+        gate = (params.gate_m * gate_frames, params.gate_rad * gate_frames)
+    T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px, gate,
+                    params.min_inliers)
     cost = np.inf
     cov = np.full((6, 6), np.nan)
     sigma = match_sigmas(cam, y, params)
@@ -288,11 +325,12 @@ class StereoVO:
     """
 
     def __init__(self, cam: StereoCamera, params: VOParams = VOParams()):
-        self.cam = cam
+        self.cam = replace(cam, right_row=params.right_row)  # the rows it measures are the VO's choice
         self.params = params
         self.rng = np.random.default_rng(params.seed)
         self.ref: _Reference | None = None
         self.velocity = np.eye(4)  # last good T_{i,i-1} (points of i-1 into i)
+        self.knows_velocity = False  # True once velocity was measured (the motion gate needs it)
         self.n_frames = 0
 
     def step(self, left: np.ndarray, right: np.ndarray) -> dict:
@@ -330,8 +368,8 @@ class StereoVO:
         out["matches"] = int(len(idx))
         T_cur_ref = None
         if len(idx) >= self.params.min_matches:
-            T, inl, cost, cov = estimate_motion(self.cam, p_ref[idx], cur.measurements(), self.rng, self.params,
-                                                T_pred)
+            T, inl, cost, cov = estimate_motion(self.cam, p_ref[idx], cur.measurements(self.cam.right_row), self.rng,
+                                                self.params, T_pred, ref.k if self.knows_velocity else 0)
             out["inliers"], out["cost"] = int(inl.sum()), float(cost)
             if inl.sum() >= self.params.min_inliers and np.all(np.isfinite(T)):
                 T_cur_ref = T
@@ -351,6 +389,7 @@ class StereoVO:
         out["covariance"] = relative_covariance(out["relative"], cov)
         if ref.k == 1:
             self.velocity = T_cur_ref
+            self.knows_velocity = True
         self.ref = _Reference(left, right, new_features(left, right, fp, existing=cur), 1)
         return self._finish(out, t0)
 
