@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from dpclite.paths import SCALES, repo_root
+from dpclite.paths import SCALES, repo_root, set_world_seed
 
 
 def notebook_paths(folder: Path | None = None) -> list[Path]:
@@ -61,6 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="folder for the executed notebooks (default: build/)")
     parser.add_argument("--scale", choices=SCALES, default=None,
                         help="budget: small (default, minutes) or full (paper scale); sets DPCLITE_SCALE")
+    parser.add_argument("--world-seed", type=int, default=None, metavar="N",
+                        help="run the course on another synthetic world of the same kind (its seed; default: the "
+                             "course's own); sets DPCLITE_WORLD_SEED")
     parser.add_argument("--only", nargs="*", default=None, metavar="NN",
                         help="run only the chapters whose numbers are given (e.g. --only 01 03)")
     parser.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
@@ -69,6 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.scale:
         os.environ["DPCLITE_SCALE"] = args.scale  # inherited by each kernel
+    set_world_seed(getattr(args, "world_seed", None))  # inherited by each kernel too
     args.out.mkdir(parents=True, exist_ok=True)
     paths = notebook_paths()
     if args.only is not None:
@@ -93,4 +97,4 @@ def main(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(argparse.Namespace(out=Path("build"), scale=None, only=None, timeout=1800)))
+    sys.exit(main(argparse.Namespace(out=Path("build"), scale=None, world_seed=None, only=None, timeout=1800)))

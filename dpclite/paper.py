@@ -364,6 +364,8 @@ def machine_description() -> str:
 def command(args) -> str:
     parts = ["python", "-m", "dpclite", "paper", "--scale", args.scale, "--out", str(args.out),
              "--epochs", str(args.epochs), "--camera", args.camera, "--sigma-v", args.sigma_v, "--seed", str(args.seed)]
+    if args.world_seed is not None:
+        parts += ["--world-seed", str(args.world_seed)]
     if args.ensemble != 1:
         parts += ["--ensemble", str(args.ensemble)]
     if args.augment != "none":
@@ -444,6 +446,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="budget: small (default, $DPCLITE_SCALE) or full (paper: 30 epochs, the paper's network)")
     parser.add_argument("--kitti", type=Path, default=None, metavar="ROOT",
                         help="a KITTI odometry root (default $DPCLITE_KITTI; without either, the synthetic world)")
+    parser.add_argument("--world-seed", type=int, default=None, metavar="N",
+                        help="without --kitti: the synthetic world of this seed (default: the course's own; sets "
+                             "DPCLITE_WORLD_SEED)")
     parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results/)")
     parser.add_argument("--epochs", type=int, default=None,
                         help="training epochs (default: dpclite.experiment.EPOCHS, 4 small, 30 full, as the chapters)")
@@ -479,6 +484,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     args.scale = args.scale or paths.scale()
+    paths.set_world_seed(args.world_seed)
     if args.epochs is None:
         args.epochs = experiment.EPOCHS[args.scale]
     require_positive("--epochs", args.epochs)
@@ -536,7 +542,7 @@ def main(args: argparse.Namespace) -> int:
 
 def run(out: Path | str = "results", **options) -> Path:
     """``python -m dpclite paper`` from Python (a chapter, a teacher's script): ``options`` are the
-    command's flags with underscores (``scale``, ``kitti``, ``epochs``, ``camera``, ``sigma_v``,
+    command's flags with underscores (``scale``, ``kitti``, ``world_seed``, ``epochs``, ``camera``, ``sigma_v``,
     ``seed``, ``ensemble``, ``augment``, ``max_samples``, ``trim``, ``trim_choices``, ``test``); the output folder is returned."""
     parser = argparse.ArgumentParser(prog="dpclite paper")
     add_arguments(parser)

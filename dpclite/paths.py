@@ -7,6 +7,8 @@ Nothing here hard-codes a user's folder: everything resolves from the repository
 - ``DPCLITE_KITTI``: the root of a full KITTI odometry download (the folder holding
   ``sequences/`` and ``poses/``); without it the course uses the excerpt or synthetic data.
 - ``DPCLITE_SCALE``: ``small`` (default, runs in CI on 2 cores) or ``full`` (paper scale).
+- ``DPCLITE_WORLD_SEED``: the seed of the synthetic worlds the course builds (default: the course's
+  own, 2018); ``python -m dpclite course --world-seed N`` and ``paper --world-seed N`` set it.
 
 And one rule for the folders the course writes whole (a synthetic dataset, a distorted copy):
 :func:`may_build_in`.
@@ -62,6 +64,29 @@ def scale() -> str:
     if value not in SCALES:
         raise ValueError(f"DPCLITE_SCALE must be one of {SCALES}, got {value!r}")
     return value
+
+
+def world_seed() -> int | None:
+    """The synthetic worlds' seed from ``$DPCLITE_WORLD_SEED`` (an integer >= 0), or None (the default world)."""
+    env = os.environ.get("DPCLITE_WORLD_SEED", "").strip()
+    if not env:
+        return None
+    try:
+        seed = int(env)
+    except ValueError:
+        raise ValueError(f"DPCLITE_WORLD_SEED must be an integer >= 0, got {env!r}") from None
+    if seed < 0:
+        raise ValueError(f"DPCLITE_WORLD_SEED must be an integer >= 0, got {env!r}")
+    return seed
+
+
+def set_world_seed(seed: int | None) -> None:
+    """Set ``$DPCLITE_WORLD_SEED`` for this process and what it starts (kernels, workers); None leaves it."""
+    if seed is None:
+        return
+    if seed < 0:
+        raise ValueError(f"--world-seed must be >= 0, got {seed}")
+    os.environ["DPCLITE_WORLD_SEED"] = str(seed)
 
 
 def is_full_scale() -> bool:

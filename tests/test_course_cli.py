@@ -60,3 +60,42 @@ def test_run_notebook_reports_success_and_failure(tmp_path):
     assert ok and elapsed > 0 and (out / "01_ok.ipynb").exists()
     ok, _, message = run_notebook(tmp_path / "02_bad.ipynb", out, timeout=120)
     assert not ok and "AssertionError" in message
+
+
+def test_world_seed_knob_defaults_to_the_course_world_and_rejects_typos(monkeypatch):
+    monkeypatch.delenv("DPCLITE_WORLD_SEED", raising=False)
+    assert paths.world_seed() is None
+    monkeypatch.setenv("DPCLITE_WORLD_SEED", " 7 ")
+    assert paths.world_seed() == 7
+    for bad in ("seven", "-1", "1.5"):
+        monkeypatch.setenv("DPCLITE_WORLD_SEED", bad)
+        with pytest.raises(ValueError, match="DPCLITE_WORLD_SEED"):
+            paths.world_seed()
+    with pytest.raises(ValueError, match="--world-seed"):
+        paths.set_world_seed(-3)
+
+
+def test_world_seed_picks_another_world_in_a_folder_of_its_own(monkeypatch):
+    """One setting moves every synthetic world the course builds (both presets) to another seed,
+    under another dataset name, so the default world's cache is never overwritten."""
+    from dpclite.datasets import sim
+
+    monkeypatch.delenv("DPCLITE_WORLD_SEED", raising=False)
+    default = {preset: sim.scale_params("small", preset) for preset in ("clean", "kitti")}
+    assert {p.seed for p in default.values()} == {sim.SimParams.seed}
+    assert sim.dataset_name("small", default["kitti"], "kitti") == "small-kitti"
+    monkeypatch.setenv("DPCLITE_WORLD_SEED", "")  # so that monkeypatch restores it after the next line
+    paths.set_world_seed(11)  # as course --world-seed 11 does
+    for preset, p0 in default.items():
+        p = sim.scale_params("small", preset)
+        assert p.seed == 11 and {**p.to_json(), "seed": p0.seed} == p0.to_json()  # nothing else changes
+    assert sim.dataset_name("small", sim.scale_params("small", "kitti"), "kitti") == "small-kitti-seed11"
+    assert sim.dataset_name("small", sim.scale_params("small"), None) == "small-seed11"
+
+
+@pytest.mark.parametrize("command", ["course", "paper"])
+def test_world_seed_is_a_flag_of_course_and_paper(command):
+    from dpclite.__main__ import build_parser
+
+    args = build_parser([command]).parse_args([command, "--world-seed", "5"])
+    assert args.world_seed == 5

@@ -180,7 +180,8 @@ def scale_params(scale: str | None = None, preset: str | None = None) -> SimPara
 
     ``clean`` (default): ``small`` 3 x 200 frames, ``full`` 6 x 2500. ``kitti``: the effects of
     :data:`dpclite.sim_effects.PRESETS` and six gray-only sequences, 1100 frames each
-    (about 0.8-1 km) at ``small`` and 2500 at ``full``.
+    (about 0.8-1 km) at ``small`` and 2500 at ``full``. The seed is the course's (2018) unless
+    ``$DPCLITE_WORLD_SEED`` names another world (:func:`dpclite.paths.world_seed`).
     """
     scale = scale or paths.scale()
     if scale not in paths.SCALES:
@@ -190,6 +191,8 @@ def scale_params(scale: str | None = None, preset: str | None = None) -> SimPara
         raise ValueError(f"preset must be one of {sorted(fx.PRESETS)}, got {preset!r}")
     base = {} if scale == "small" else {"n_sequences": 6, "n_frames": 2500}
     base.update(fx.PRESET_SCALE.get(preset, {}).get(scale, {}))
+    if paths.world_seed() is not None:  # another world of the same kind ($DPCLITE_WORLD_SEED)
+        base["seed"] = paths.world_seed()
     return SimParams(**base, **fx.PRESETS[preset])
 
 
@@ -541,6 +544,8 @@ def dataset_name(scale: str | None, p: SimParams, preset: str | None = None) -> 
     scale = scale or paths.scale()
     preset = preset or "clean"
     prefix = scale if preset == "clean" else f"{scale}-{preset}"
+    if p.seed != SimParams.seed:  # another world seed ($DPCLITE_WORLD_SEED): a folder of its own
+        prefix = f"{prefix}-seed{p.seed}"
     if p.to_json() == scale_params(scale, preset).to_json():
         return prefix
     digest = hashlib.sha1(json.dumps(p.to_json(), sort_keys=True).encode()).hexdigest()[:8]
