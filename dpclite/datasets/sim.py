@@ -730,7 +730,7 @@ def effect_datasets(effects=None, scale: str | None = None, preset: str = "kitti
 
 # ----------------------------------------------------------------------------- CLI
 EFFECT_FLAGS = {  # field: (flag, type, nargs, help)
-    "rig_rotation": ("--rig-rotation", float, 3, "true right cameras rotated by these angles (rad, about x y z): vertical disparity"),
+    "rig_rotation": ("--rig-rotation", float, 3, "true right cameras rotated by these angles (rad, about x y z): vertical disparity (x), a disparity offset (y), tilted rows (z: a steady roll of the S-VO)"),
     "rig_baseline_scale": ("--rig-baseline-scale", float, None, "true baselines = this x the calib.txt ones"),
     "rig_focal_scale": ("--rig-focal-scale", float, None, "true focal lengths = this x the calib.txt ones"),
     "exposure_ms": ("--exposure-ms", float, None, "motion blur: exposure time (ms)"),

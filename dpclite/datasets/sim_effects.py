@@ -8,8 +8,10 @@ the estimator or in a corrupted estimate:
 - **rig imperfection** (:func:`rig_projections`): the true cameras differ slightly from the
   rectified model written to ``calib.txt`` (right cameras rotated by ``rig_rotation``, true
   baselines ``rig_baseline_scale`` and focal lengths ``rig_focal_scale`` times the nominal
-  ones): a vertical disparity of about ``f * rig_rotation[0]`` px, depths and rotations
-  scaled. The opposite of the ``calib_*`` options, which write a wrong file.
+  ones): a vertical disparity of about ``f * rig_rotation[0]`` px, a disparity offset of about
+  ``f * rig_rotation[1]`` px, right rows tilted by ``rig_rotation[2]`` (which the four-number S-VO
+  turns into a steady roll, :mod:`dpclite.odometry.rig_bias`), depths and rotations scaled. The
+  opposite of the ``calib_*`` options, which write a wrong file.
 - **motion blur** (:func:`motion_blur`): the image integrated over ``exposure_ms`` while the
   camera moves; each pixel is averaged along its own flow (from the rendered inverse depth and
   the camera's velocity at that frame), symmetric about the frame time, so a blurred point's
@@ -77,16 +79,18 @@ NOT_IN_MIX = ("scene_shadow",)
 #: Effect fields that matter only when one of the listed fields is on (a manifest records them only then).
 ONLY_WITH = {"bump_rad": ("bumps_per_km",), "sun_elevation_deg": ("ego_shadow", "glare", "scene_shadow")}
 
-#: Presets: each maps effect fields to values. ``kitti``'s mix was tuned (seed 100, and seed
-#: 2018's sequences 00-02) so that the course's S-VO (gray pair) errs in real S-VOs' range on
-#: KITTI, 1.5-3.5 % and 6-15 millideg/m mean segment errors; on seed 2018's sequences 03-05
-#: (not tuned on) it measured 1.9 % and 7.0 millideg/m on average (0.75-3.4 %, 3.9-10.3 per
-#: sequence). The sun and the car's shadow were added to the mix afterwards (2026-12-17), not
-#: tuned: chapter 6 and ``benchmarks/dataset_bench.py`` measure the whole default dataset.
+#: Presets: each maps effect fields to values. ``kitti``'s mix makes the course's S-VO (gray pair)
+#: err like stereo VO on real KITTI, in size (1.5-3.5 % and 6-15 millideg/m mean segment errors)
+#: and in kind: mostly a steady bias that other drives share, rarely a gross failure
+#: (``python -m dpclite decompose``, chapter 6). The bias is the rig's: its right camera is rotated
+#: by -0.5 mrad in its own image plane, so the four-number S-VO rolls by about +0.2 mrad every frame
+#: (``e_z`` about -0.2 mrad, as libviso2's -0.24 on KITTI; :mod:`dpclite.odometry.rig_bias`), plus a
+#: 0.4 mrad toe-in and a 0.1 mrad tilt. The rig was chosen on seed 2018 and checked on seeds 3 and 11;
+#: the other effects are as they were tuned earlier (seed 100 and seed 2018's sequences 00-02).
 PRESETS = {
     "clean": {},
     "kitti": {
-        "rig_rotation": (0.0012, 0.0004, 0.0006),
+        "rig_rotation": (0.0001, 0.0004, -0.0005),
         "rig_baseline_scale": 1.006,
         "rig_focal_scale": 1.004,
         "exposure_ms": 8.0,
