@@ -558,3 +558,23 @@ def test_the_image_normalisation_holds_one_frame_of_float64_at_a_time(rng):
         tracemalloc.stop()
     # one frame of float64 and numpy's fixed-size ufunc buffers (8192 elements), never two frames at once
     assert peak < 2 * one_frame and peak < concatenated / 40, (peak, one_frame, concatenated)
+
+
+def test_train_and_correct_share_the_checkpoint_module_and_import_neither_other():
+    """One module for the file format (save, load, the loaded corrector): no import cycle in the package."""
+    import ast
+    from pathlib import Path
+
+    import dpclite.learning as learning
+
+    folder = Path(learning.__file__).parent
+
+    def imported(name):
+        tree = ast.parse((folder / f"{name}.py").read_text())
+        return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+
+    assert "dpclite.learning.checkpoint" in imported("train") & imported("correct")
+    assert "dpclite.learning.correct" not in imported("train") and "dpclite.learning.train" not in imported("correct")
+    from dpclite.learning import checkpoint, correct, train
+
+    assert train.load_checkpoint is checkpoint.load_checkpoint and correct.LoadedCorrector is checkpoint.LoadedCorrector

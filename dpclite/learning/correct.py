@@ -5,7 +5,7 @@ The sequence is cut into non-overlapping windows ``i = 0, dp, 2dp, ...`` (the te
 corrected estimate of the window is ``exp(xi^) That_{i,i+dp}`` (eq. 4). Two ways to put
 them back into a full-rate trajectory:
 
-- ``--fuse none``: the authors' scheme: each window's ``That_{i,i+dp}`` is replaced by the
+- ``--fuse none``: replacement (beyond the paper, whose corrections are fused by the pose graph): each window's ``That_{i,i+dp}`` is replaced by the
   corrected one and the frames inside a window follow the VO;
 - ``--fuse posegraph`` (default): the correction and the window's VO motions are fused
   by pose-graph relaxation (eqs. 21-25, :mod:`dpclite.fusion.posegraph`).
@@ -23,100 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dpclite.learning.checkpoint import LoadedCorrector, load_corrector
 from dpclite.learning.ensemble import EnsembleCorrector
-from dpclite.learning.train import load_checkpoint
-
-
-class LoadedCorrector:
-    """A corrector read from ``MODEL.pt`` (any kind), predicting ``xi`` ``[N, 6]`` for samples."""
-
-    def __init__(self, payload: dict, source: str = "model"):
-        self.payload = payload
-        self.source = source
-        self.kind = payload["kind"]
-        self.target = payload.get("target", "pose")
-        self.camera = payload.get("camera")
-        self.size = None if payload.get("size") is None else tuple(payload["size"])
-        self._blind = None
-        self._model = None
-        if self.kind in ("constant", "linear"):
-            from dpclite.learning.baselines import BLIND
-
-            self._blind = BLIND[self.kind].from_state(payload["state"])
-
-    @property
-    def sees_images(self) -> bool:
-        return self._blind is None
-
-    def _network(self):
-        if self._model is None:
-            import torch
-
-            from dpclite.learning.baselines import LinearCorrector
-            from dpclite.learning.corrector import NetworkCorrector
-            from dpclite.learning.dpcnet import from_config
-
-            p = self.payload
-            linear = None if p.get("linear") is None else LinearCorrector.from_state(p["linear"])
-            model = NetworkCorrector(from_config(p["net_config"]), np.asarray(p["out_scale"]), linear)
-            model.load_state_dict(p["state"])
-            model.eval()
-            self._model = model
-            self._torch = torch
-        return self._model
-
-    def loss_precision(self) -> np.ndarray:
-        """``Sigma^-1`` of the model's loss, from the training targets' ``Sigma`` stored with it (``covariance``):
-        6x6 (pose), 3x3 (rotation) or 1x1 (yaw: the inverse of the targets' yaw variance)."""
-        cov = self.payload.get("covariance")
-        if cov is None:
-            raise ValueError(f"{self.source}: no loss covariance stored with the model (a yaw model trained before "
-                             f"the yaw loss was weighted); retrain it")
-        return np.linalg.inv(np.asarray(cov, dtype=np.float64))
-
-    def loss(self, samples, frames: dict | None = None) -> float:
-        """The model's training loss (eqs. 2-3, 17-18, or the weighted yaw loss) on ``samples``, weighted as in
-        training (:meth:`loss_precision`); the model in evaluation mode, as training's validation loss."""
-        import torch
-
-        from dpclite.learning.corrector import loss_value, target_coordinates
-
-        xi = torch.as_tensor(self.predict(samples, frames), dtype=torch.float64)
-        T = torch.as_tensor(samples.T_target, dtype=torch.float64)
-        P = torch.as_tensor(self.loss_precision(), dtype=torch.float64)
-        return float(loss_value(target_coordinates(xi, self.target), T, self.target, P))
-
-    def predict(self, samples, frames: dict | None = None, batch_size: int = 128,
-                shuffle_images: np.random.Generator | None = None) -> np.ndarray:
-        """``xi`` ``[N, 6]`` (float64) of every sample. ``frames``: seq id -> resized frames (networks only).
-
-        ``shuffle_images``: a generator to permute the image quads among the samples (the
-        control that shows whether a network uses its images).
-        """
-        if self._blind is not None:
-            return self._blind.predict(samples.xi_vo)
-        from dpclite.learning.dataset import CorrectionDataset, Normalisation
-
-        if frames is None:
-            raise ValueError(f"{self.source}: a {self.kind} model needs the sequence's images")
-        model = self._network()
-        torch = self._torch
-        norm = Normalisation.from_state(self.payload["normalisation"])
-        ds = CorrectionDataset(samples, frames, norm, mono=self.payload.get("mono", False))
-        order = np.arange(len(ds)) if shuffle_images is None else shuffle_images.permutation(len(ds))
-        out = []
-        with torch.no_grad():
-            for a in range(0, len(ds), batch_size):
-                idx = range(a, min(a + batch_size, len(ds)))
-                x = torch.stack([ds[int(order[k])][0] for k in idx])
-                xi_n = ds.xi_hat_norm[list(idx)]
-                xi = ds.xi_hat[list(idx)]
-                out.append(model(x, xi_n, xi).double().numpy())
-        return np.concatenate(out) if out else np.zeros((0, 6))
-
-
-def load_corrector(path) -> LoadedCorrector:
-    return LoadedCorrector(load_checkpoint(Path(path)), str(path))
 
 
 def apply_corrections(vo_poses: np.ndarray, dp: int, xi: np.ndarray,
@@ -156,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="images the network sees (default: the model's; another is an error)")
     parser.add_argument("--size", default=None, help="network input HxW (default: the model's; another is an error)")
     parser.add_argument("--fuse", default="posegraph", choices=["posegraph", "none"],
-                        help="pose-graph relaxation (eqs. 21-25) or the authors' replacement scheme")
+                        help="pose-graph relaxation (eqs. 21-25, the paper's) or replacement of each window's motion (beyond the paper)")
     parser.add_argument("--sigma-v", default="training", choices=["training", "vo"],
                         help="pose-graph VO covariances: the spread of the VO's errors on the training sequences "
                              "(default) or the VO's own per-frame covariances (which count only pixel noise: on the "

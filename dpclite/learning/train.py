@@ -9,7 +9,7 @@ windows at the test dp). Every loss is weighted by the inverse spread of the tra
 in its own coordinates: the SE(3) loss by their 6x6 covariance (eqs. 2, 5-6), the SO(3) loss
 by that of their rotations (eq. 17), the yaw loss by their yaw variance (the 1-D Sigma);
 that Sigma is stored with the model (``covariance``: 6x6, 3x3 or 1x1), so that a loaded model
-reports the loss it was trained with (:meth:`dpclite.learning.correct.LoadedCorrector.loss`).
+reports the loss it was trained with (:meth:`dpclite.learning.checkpoint.LoadedCorrector.loss`).
 
 Checkpoints (``--out MODEL.pt``) hold the weights of the best epoch, the preset, the
 covariance, the normalisations, a fingerprint of the training data, the epoch reached and
@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -33,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-CHECKPOINT_FORMAT = "dpclite-corrector"
-CHECKPOINT_VERSION = 1
+from dpclite.learning.checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, LoadedCorrector,
+                                         load_checkpoint, save_checkpoint)
+
 NETWORKS = ("dpcnet", "dpcnet-residual")
 
 
@@ -97,34 +97,6 @@ def data_fingerprint(samples, frames: dict) -> str:
         h.update(k.encode())
         h.update(np.ascontiguousarray(frames[k][:, :, ::4, ::4]).tobytes())
     return h.hexdigest()
-
-
-def save_checkpoint(path: Path, payload: dict) -> None:
-    """Write atomically: a crash leaves the previous file whole."""
-    import torch
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-
-
-def load_checkpoint(path: Path) -> dict:
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such model file")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # a truncated or foreign file
-        raise ValueError(f"{path}: not a readable model file ({type(err).__name__}: {err})") from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a dpclite model (made by python -m dpclite train)")
-    if payload.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{path}: model format version {payload.get('version')}, this code reads {CHECKPOINT_VERSION}")
-    return payload
 
 
 def residual_covariance(xi_pred: np.ndarray, T_target: np.ndarray) -> np.ndarray | None:
@@ -315,8 +287,6 @@ def train_network(train_data: list, val_data: list, config: TrainConfig, out: Pa
                                         "best": best})
     final = _payload(config, target, model, best, norm, scale, linear, covariance, fingerprint, history,
                      config.epochs, len(train), len(val))
-    from dpclite.learning.correct import LoadedCorrector
-
     final["residual_covariance"] = residual_covariance(LoadedCorrector(final).predict(val, frames), val.T_target)
     final["vo_error_covariance"] = vo_error_covariance(train_data)
     if out is not None:
