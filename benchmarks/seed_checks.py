@@ -12,6 +12,10 @@ defaults to the given seed, and each ``assert test, msg`` becomes ``_check(test,
 The blind correctors are fitted by least squares, so the seed does not change them.
 
     python benchmarks/seed_checks.py notebooks/07_dpc_net.ipynb [--seeds 0 1 2] [--out DIR]
+
+``--world-seeds 2018 3 11`` runs the chapter once per synthetic world instead (``DPCLITE_WORLD_SEED``,
+as ``python -m dpclite course --world-seed N``), with the first training seed of ``--seeds``: which
+checks hold on worlds other than the course's own.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -107,6 +112,8 @@ def main() -> int:
     parser.add_argument("notebook", type=Path)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--out", type=Path, default=None, help="folder for the executed copies (default: a temporary one)")
+    parser.add_argument("--world-seeds", type=int, nargs="+", default=None,
+                        help="run once per synthetic world seed (DPCLITE_WORLD_SEED) with the first --seeds seed")
     parser.add_argument("--timeout", type=int, default=1800, help="per-cell timeout in seconds")
     args = parser.parse_args()
     if not args.notebook.is_file():
@@ -122,13 +129,18 @@ def main() -> int:
     executed.mkdir(parents=True, exist_ok=True)
     nb = json.loads(args.notebook.read_text())
     results = {}
-    for seed in args.seeds:
-        dump = (out / f"{args.notebook.stem}-seed{seed}.json").resolve()
-        copy_path = out / f"{args.notebook.stem}-seed{seed}.ipynb"
+    runs = [(seed, None) for seed in args.seeds] if args.world_seeds is None else \
+        [(args.seeds[0], world) for world in args.world_seeds]
+    for seed, world in runs:
+        label = seed if world is None else f"w{world}"
+        if world is not None:
+            os.environ["DPCLITE_WORLD_SEED"] = str(world)  # inherited by the chapter's kernel
+        dump = (out / f"{args.notebook.stem}-seed{label}.json").resolve()
+        copy_path = out / f"{args.notebook.stem}-seed{label}.ipynb"
         copy_path.write_text(json.dumps(recorded_notebook(nb, seed, dump), indent=1))
         ran, seconds, message = run_notebook(copy_path, executed, args.timeout)
-        print(f"seed {seed}: {'ran' if ran else 'stopped: ' + message} in {seconds:.0f} s", flush=True)
-        results[seed] = json.loads(dump.read_text()) if dump.is_file() else []
+        print(f"seed {label}: {'ran' if ran else 'stopped: ' + message} in {seconds:.0f} s", flush=True)
+        results[label] = json.loads(dump.read_text()) if dump.is_file() else []
     print("\n".join(outcome_table(results)))
     print(f"executed copies in {executed}")
     return 0

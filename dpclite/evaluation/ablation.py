@@ -11,7 +11,7 @@ preset, which has them all:
 - :func:`ablation`: the same over one dataset per effect, with the mean over sequences;
 - :func:`blind_corrections`: the constant and the linear correction (``dpclite.learning.
   baselines``, fitted on the training sequences' targets of eq. 1) applied to held-out
-  sequences by replacing each non-overlapping window's motion (eq. 4, the authors' scheme),
+  sequences by replacing each non-overlapping window's motion (eq. 4; replacement, beyond the paper, which fuses),
   and the share of the S-VO's segment error they remove: what DPC-Net has to beat.
 
 numpy only (no torch).

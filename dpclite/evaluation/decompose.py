@@ -22,7 +22,7 @@ Definitions (notation of ``CONVENTIONS.md``: ``xi = [rho; phi]``, translation fi
   motions, every one corrected. At dp > 1 the correction (and the repair) acts on the
   NON-overlapping windows ``k = 0, dp, 2 dp, ...``, which are chained; the frames inside a window
   follow the VO from the window's start, and the frames after the last full window follow the VO
-  from its end (the authors' replacement scheme, as :func:`dpclite.fusion.posegraph.replace_trajectory`).
+  from its end (replacement without fusion, as :func:`dpclite.fusion.posegraph.replace_trajectory`).
   The statistics (mean, median, fits) use every overlapping motion; the repair ranks the windows chained.
 - Segment errors (eq. 32) of each variant against the ground truth, by
   :func:`dpclite.evaluation.metrics.segment_errors` with the KITTI devkit's rule (a segment starts
@@ -84,6 +84,15 @@ VARIANTS = ("raw", "constant", "linear", "repaired")
 #: Tolerance on the rotation blocks of a ``--vo`` file (an estimate may be written with fewer digits
 #: than the ground truth; the poses are projected onto SE(3) before use).
 VO_ROTATION_TOL = 1e-3
+#: Real KITTI, for comparison (chapter 6): the same decomposition of libviso2's trajectories on the eight
+#: drives 00, 02, 05-10 (the trajectories the authors' lab released with utiasSTARS/ss-dpc-net), as
+#: measured with an independent numpy script and recorded in the project's issue that asked for this
+#: command. Segment errors in % and millideg/m; shares removed in % (translation, rotation); phi_z in mrad.
+LIBVISO2_KITTI = {
+    "raw_seg_trans_pct": 2.38, "raw_seg_rot_millideg_per_m": 11.4, "raw_seg_trans_pct_range": (1.2, 3.1),
+    "constant_removed_pct": (50, 64), "repair_removed_pct": (1, 1),
+    "mean_phi_z_mrad": {"00": -0.24, "02": -0.21, "05": -0.25, "08": -0.24},
+}
 
 
 @dataclass

@@ -404,7 +404,7 @@ def fuse_trajectory(vo, corrections, dp, sigma_v, sigma_c, *, relative: bool = F
 
 
 def replace_trajectory(vo, corrections, dp, *, relative: bool = False) -> np.ndarray:
-    """The authors' unfused scheme, for comparison with :func:`fuse_trajectory` (same inputs):
+    """Replacement without fusion (a baseline beside :func:`fuse_trajectory`, same inputs; the paper fuses):
     each window's end ``T_{0,i+dp}`` is ``T_{0,i} exp(xi^) That_{i,i+dp}`` (eq. 4), the frames
     inside the window follow the VO from the window's start, and a trailing partial window
     keeps the VO. Returns ``[N, 4, 4]`` poses ``T_0i`` (first identity)."""
