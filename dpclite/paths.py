@@ -66,18 +66,23 @@ def scale() -> str:
     return value
 
 
-def world_seed() -> int | None:
-    """The synthetic worlds' seed from ``$DPCLITE_WORLD_SEED`` (an integer >= 0), or None (the default world)."""
-    env = os.environ.get("DPCLITE_WORLD_SEED", "").strip()
+def _int_env(name: str, minimum: int, what: str) -> int | None:
+    """``$name`` as an integer >= ``minimum``, or None when unset or empty; a one-line ValueError otherwise."""
+    env = os.environ.get(name, "").strip()
     if not env:
         return None
     try:
-        seed = int(env)
+        value = int(env)
     except ValueError:
-        raise ValueError(f"DPCLITE_WORLD_SEED must be an integer >= 0, got {env!r}") from None
-    if seed < 0:
-        raise ValueError(f"DPCLITE_WORLD_SEED must be an integer >= 0, got {env!r}")
-    return seed
+        value = minimum - 1
+    if value < minimum:
+        raise ValueError(f"{name} must be {what}, got {env!r}")
+    return value
+
+
+def world_seed() -> int | None:
+    """The synthetic worlds' seed from ``$DPCLITE_WORLD_SEED`` (an integer >= 0), or None (the default world)."""
+    return _int_env("DPCLITE_WORLD_SEED", 0, "an integer >= 0")
 
 
 def set_world_seed(seed: int | None) -> None:
@@ -97,15 +102,8 @@ def is_full_scale() -> bool:
 def workers(tasks: int | None = None) -> int:
     """Processes for work split by sequence (rendering, VO): ``$DPCLITE_WORKERS``, else the
     number of CPU cores (at most 8), and never more than ``tasks``."""
-    env = os.environ.get("DPCLITE_WORKERS", "").strip()
-    if env:
-        try:
-            n = int(env)
-        except ValueError:
-            raise ValueError(f"DPCLITE_WORKERS must be a positive integer, got {env!r}") from None
-        if n < 1:
-            raise ValueError(f"DPCLITE_WORKERS must be a positive integer, got {env!r}")
-    else:
+    n = _int_env("DPCLITE_WORKERS", 1, "a positive integer")
+    if n is None:
         n = min(os.cpu_count() or 1, 8)
     return max(1, min(n, tasks)) if tasks is not None else n
 
