@@ -1,76 +1,23 @@
-"""A positive control for DPC-Net: drives whose ground truth carries a correction that only the images reveal.
+"""A positive control for DPC-Net: drives whose ground truth carries a correction only the images reveal (chapter 7).
 
-Chapters 7-9 find that the networks learn little. That alone cannot tell a world with nothing to learn
-from a network that cannot learn. This module builds a world where there is something to learn, known
-exactly, and measures whether the course's own training learns it.
+If the networks learn little, is it the world or the network? This module plants something to learn,
+known exactly, and measures whether the course's own training learns it.
 
-**The carrier.** Each frame's left-image mean brightness ``b_k`` (in the ``kitti``-preset world it varies
-with the view, a drifting illumination and a lagging auto-exposure), standardised over the drive:
-``z_k = (b_k - mean b) / std b`` (population std). It is already in the images, so nothing is
-re-rendered, and the S-VO's run, cached on the images' content (:func:`dpclite.odometry.vo.cache_key`),
-is the same on the copy as on the original.
+- **Carrier**: each frame's left-image mean brightness, standardised over the drive, ``z_k`` (it varies
+  with the view, the light and the auto-exposure; nothing is re-rendered, so the S-VO's cached run holds).
+- **Plant** (:func:`plant`): a heading offset ``psi_k = scale_rad * z_k`` about the camera's y axis,
+  ``G'_k = G_k exp([0, 0, 0, 0, psi_k, 0]^)``, in a hard-linked copy of the drives. A window's target
+  (eq. 1) gains the planted part ``R_i^-1 T_ij R_j T_ij^-1`` (:func:`planted_part`): a function of the two
+  frames the network sees, and of nothing a blind correction sees.
+- **Score** (:func:`planted_r2`): ``R^2 = 1 - sum |pred - planted|^2 / sum |planted - mean|^2`` on the
+  held-out windows, ``pred`` the corrector's ``xi`` minus the natural target ``log(T*_i)``; a constant
+  scores at most 0. The yaw component is the headline (every corrector outputs it).
+- **Segment error** (eq. 32): the share of the error the plant adds that the fused (eqs. 21-25)
+  plant-aligned part of each correction removes (:func:`plant_gains`, :func:`aligned`), at the windows'
+  end frames (inside a window the plant follows frames no corrector sees).
 
-**The plant.** An absolute heading offset per frame, ``psi_k = scale_rad * z_k``, about the camera's y
-axis (yaw; y points down in KITTI's camera frame): the planted ground truth is
-``G'_k = G_k exp([0, 0, 0, 0, psi_k, 0]^)`` (the camera frame is turned; the file is re-based so that
-its first pose is the identity, as KITTI's are, which changes no relative motion). A window's true
-motion becomes ``T'_ij = R_i^-1 T_ij R_j`` with ``R_k = exp(psi_k y^)``, so its target (eq. 1) becomes
-``T*'_i = R_i^-1 T_ij R_j That_ij^-1`` and the planted part of the target,
-``T*'_i T*_i^-1 = R_i^-1 T_ij R_j T_ij^-1`` (:func:`planted_part`), does not depend on the VO and depends
-on the carrier only at frames i and j = i + dp, both of which the network sees. To first order its
-rotation is ``(psi_j - psi_i)`` about y and its translation ``-psi_j (y x t_ij)``, sideways.
-
-**The score** (:func:`planted_r2`). On the held-out drive's non-overlapping windows, ``planted`` is the
-planted-world target minus the natural one, ``log(T*'_i) - log(T*_i)``, and ``pred`` the corrector's
-output ``xi`` on the planted drive minus the natural target ``log(T*_i)``:
-
-    R^2 = 1 - sum |pred - planted|^2 / sum |planted - mean(planted)|^2
-
-over the chosen components. The numerator is exactly the corrector's squared error on the planted
-world's targets, ``sum |xi - log(T*'_i)|^2``: subtracting the natural target credits no corrector with
-anything it did not predict, and the denominator is the spread of the plant alone. It cannot be gamed by
-a constant: a ``pred`` that is constant scores at most 0 (the mean is the best constant), and a corrector
-whose *output* is constant has ``pred = c - log(T*_i)``, which adds the natural targets' spread to its
-error (it can only beat 0 if the natural targets anti-correlate with the plant; the ``best_constant``
-entry of :func:`run`'s result measures that floor). A corrector that predicted the natural target
-perfectly and nothing of the plant scores ``-mean^2 / var <= 0``. Components: ``yaw`` (``phi_y``,
-index 4) is the headline for every corrector, since every one of them outputs it (the yaw network
-nothing else) and it is the plant's own axis; ``rotation`` (``phi``, 3:6) is reported beside it. The
-six-vector (``pose``) mixes metres with radians: the plant's sideways translation (``psi_j`` times the
-window's few metres) is smaller than the S-VO's natural translation errors at a few mrad, so a pose R^2
-would score how well a corrector predicts the natural translation error, which the chapters show no
-network here does; it is reported too, for completeness, not as the test.
-
-**The segment error the plant adds, and the share the fused correction removes.** The plant offsets each
-frame's heading: it does not accumulate, and on the exact natural trajectory ``G`` it adds ``seg(G, G')``
-(eq. 32). Every window's error does accumulate along a segment: the S-VO's own (on the default world's test drive
-about ten times the plant's at 5 mrad) and what a corrector leaves of it, which no network of chapters 7-9
-predicts. So neither obvious difference isolates the plant: segment errors are norms, and an offset ``b``
-added to an error ``a >> b`` of random sign changes ``mean |a + b|`` by about ``b^2 / 2a`` (the S-VO against
-``G'`` against ``G``: 0.06 % and 0.11 millideg/m there, against the plant's 0.25 % and 1.1 millideg/m on
-``G``); and fusing ``pred`` itself with ``G`` adds the corrector's natural residual, accumulated over hundreds
-of windows, to the plant's two end offsets (measured there: a fused trajectory 2.4 times (the constant
-correction) to 18 times (the rotation network) as far off as ``G``). The segment test therefore fuses the
-*plant-aligned part* of each correction: on each of the plant's axes (:data:`PLANT_AXES`: ``phi_y`` and the
-sideways ``rho_x``) the least-squares gain of ``pred`` on ``planted`` over the test windows
-(:func:`plant_gains`: 1 for a corrector that carries all of the plant, about 0 for a constant or a prediction
-uncorrelated with it, such as the shuffled quads'; a rotation or yaw network, which outputs no translation, on
-``phi_y`` alone) times ``planted`` (:func:`aligned`), fused by the pose graph (eqs. 21-25,
-:func:`dpclite.fusion.posegraph.fuse_trajectory`, with the corrector's own Sigma_v and Sigma_c, as ``correct``
-fuses) with ``G``'s motions; it removes ``1 - seg(F, G') / seg(G, G')`` of the plant's segment error. The
-scatter that the gain leaves out is what :func:`planted_r2` scores. Both segment errors are taken at the
-windows' end frames (0, dp, 2 dp, ..., a segment starting at each; :data:`SEGMENT_STEP`): the heading of a
-frame inside a window is planted from that frame's brightness, which no corrector of the window's two end
-images sees (on the full-rate trajectory even the exact correction removes only about 60 % of the
-translational and 45 % of the rotational error the plant adds on the default world; both are in the result).
-The exact planted part, fused the same way, is the ceiling (``truth_removed``): on all six axes (a pose
-corrector), on the rotation alone (what a rotation or a yaw network can correct: the sideways translation the
-plant implies stays). The raw pipeline's numbers (the S-VO against ``G`` and ``G'``, each corrected S-VO
-against ``G'``) are in the result as well.
-
-:func:`run` plants the fold's drives, trains the course's correctors on the planted copy with the
-course's code and budget (:func:`dpclite.experiment.train_config`, :func:`dpclite.experiment.trained_corrector`,
-cached in ``data/models/`` keyed on the planted copy's content), and scores them;
+:func:`run` plants a fold, trains the course's correctors on the copy with the course's code and
+budget (cached in ``data/models/``) and scores them, with the shuffled-quads control;
 :func:`predicted_vs_planted_figure` draws the chapter's scatter.
 """
 
