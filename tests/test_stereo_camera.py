@@ -11,6 +11,8 @@ from dpclite.odometry.stereo_camera import StereoCamera, point_jacobian_left, re
 CAM = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5371)
 # KITTI 06's colour pair: the right camera's centre is also off the left's by a few mm in y and z
 CAM_COLOUR = StereoCamera(fx=707.0912, fy=707.0912, cu=601.8873, cv=183.1104, b=0.5354, by=-0.0033, bz=0.0029)
+# ... measuring the right row too (libviso2's four numbers)
+CAM_ROW = replace(CAM_COLOUR, right_row=True)
 
 
 def random_points(rng, n):
@@ -54,10 +56,11 @@ def test_depth_std_matches_perturbed_disparity(rng):
     assert np.allclose(dz / 1e-3, CAM.depth_std(z), rtol=1e-3)
 
 
-@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR], ids=["collinear", "offset_centres"])
+@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR, CAM_ROW], ids=["collinear", "offset_centres", "right_row"])
 def test_projection_jacobian_matches_finite_differences(rng, cam):
     p = random_points(rng, 20)
     J = cam.projection_jacobian(p)
+    assert J.shape == (20, cam.measurement_size, 3)
     h = 1e-6
     for k in range(3):
         dp = np.zeros(3)
@@ -66,7 +69,7 @@ def test_projection_jacobian_matches_finite_differences(rng, cam):
         assert np.allclose(J[:, :, k], fd, rtol=1e-6, atol=1e-6)
 
 
-@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR], ids=["collinear", "offset_centres"])
+@pytest.mark.parametrize("cam", [CAM, CAM_COLOUR, CAM_ROW], ids=["collinear", "offset_centres", "right_row"])
 def test_reprojection_jacobian_left_perturbation_matches_finite_differences(rng, cam):
     p = random_points(rng, 20)
     T = se3_exp(np.array([0.1, -0.05, 1.2, 0.02, -0.03, 0.01]))
@@ -125,7 +128,6 @@ def test_colour_baseline_uses_true_camera_centres():
 
 
 # ---------------------------------------------------------------- the right row (libviso2's four numbers)
-CAM_ROW = replace(CAM_COLOUR, right_row=True)
 
 
 def test_right_row_projects_from_the_right_centre(rng):
@@ -147,23 +149,3 @@ def test_right_row_triangulates_from_the_left_row(rng):
     y_off = y.copy()
     y_off[:, 3] += 3.0
     assert np.allclose(CAM_ROW.triangulate(y_off), p, rtol=1e-12, atol=1e-10)
-
-
-def test_right_row_jacobians_match_finite_differences(rng):
-    p = random_points(rng, 20)
-    J = CAM_ROW.projection_jacobian(p)
-    assert J.shape == (20, 4, 3)
-    h = 1e-6
-    for k in range(3):
-        dp = np.zeros(3)
-        dp[k] = h
-        fd = (CAM_ROW.project(p + dp) - CAM_ROW.project(p - dp)) / (2 * h)
-        assert np.allclose(J[:, :, k], fd, rtol=1e-6, atol=1e-6)
-    T = se3_exp(np.array([0.1, -0.05, 1.2, 0.02, -0.03, 0.01]))
-    G = reprojection_jacobian(CAM_ROW, transform_points(T, p))
-    for k in range(6):
-        d = np.zeros(6)
-        d[k] = h
-        fd = (CAM_ROW.project(transform_points(se3_exp(d) @ T, p))
-              - CAM_ROW.project(transform_points(se3_exp(-d) @ T, p))) / (2 * h)
-        assert np.allclose(G[:, :, k], fd, rtol=1e-5, atol=1e-5), f"column {k}"
