@@ -32,6 +32,24 @@ from dpclite.paths import workers
 from dpclite.vo import run_vo_many
 
 
+def vo_stage(root: Path, label: str) -> float:
+    """Run the S-VO over every sequence of ``root`` (one process per core), print each drive's segment
+    errors, and return the seconds it took."""
+    t0 = time.perf_counter()
+    seqs = [kitti.Sequence(root, sid) for sid in kitti.list_sequences(root)]
+    errors = []
+    for seq, res in zip(seqs, run_vo_many(seqs, camera="gray")):
+        ev = metrics.evaluate_trajectory(res.poses, seq.poses)
+        errors.append((ev["seg_trans_pct"], ev["seg_rot_millideg_per_m"]))
+        print(f"  {label} {seq.seq_id}: {metrics.trajectory_distances(seq.poses)[-1]:6.0f} m, "
+              f"segment errors {ev['seg_trans_pct']:.2f} % and {ev['seg_rot_millideg_per_m']:.1f} millideg/m", flush=True)
+    t_vo = time.perf_counter() - t0
+    mean_t, mean_r = (metrics.finite_mean(e) for e in zip(*errors))
+    print(f"  {label} mean over the sequences: {mean_t:.2f} % and {mean_r:.1f} millideg/m")
+    print(f"{label:13s}: {t_vo:7.1f} s ({workers(len(seqs))} processes)", flush=True)
+    return t_vo
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="kitti", choices=("clean", "kitti"))
@@ -62,21 +80,10 @@ def main() -> None:
         distort_dataset(root, base / "sim-distorted", force=True)
         t_dist = time.perf_counter() - t0
         print(f"distort: {t_dist:7.1f} s", flush=True)
-        t0 = time.perf_counter()
-        seqs = [kitti.Sequence(root, sid) for sid in kitti.list_sequences(root)]
-        errors = []
-        for seq, res in zip(seqs, run_vo_many(seqs, camera="gray")):
-            ev = metrics.evaluate_trajectory(res.poses, seq.poses)
-            errors.append((ev["seg_trans_pct"], ev["seg_rot_millideg_per_m"]))
-            print(f"  vo {seq.seq_id}: {metrics.trajectory_distances(seq.poses)[-1]:6.0f} m, "
-                  f"segment errors {ev['seg_trans_pct']:.2f} % and {ev['seg_rot_millideg_per_m']:.1f} millideg/m",
-                  flush=True)
-        t_vo = time.perf_counter() - t0
-        mean_t, mean_r = (metrics.finite_mean(e) for e in zip(*errors))
-        print(f"  vo mean over the sequences: {mean_t:.2f} % and {mean_r:.1f} millideg/m")
-        print(f"vo     : {t_vo:7.1f} s ({workers(len(seqs))} processes)")
+        t_vo = vo_stage(root, "vo") + vo_stage(base / "sim-distorted", "vo distorted")
         total = t_build + t_dist + t_vo
-        print(f"total  : {total:7.1f} s ({total / 60:.1f} min; goal about 5 min)")
+        print(f"total  : {total:7.1f} s ({total / 60:.1f} min; goal about 5 min): build {t_build:.0f} s, distort "
+              f"{t_dist:.0f} s, S-VO over both {t_vo:.0f} s")
         print(machine_description())
     finally:
         if not args.keep and not args.out:
