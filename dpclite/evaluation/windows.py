@@ -51,6 +51,11 @@ def _check_chain(samples) -> None:
                          "(samples(..., 'nonoverlapping') of one drive)")
 
 
+def _window_ends(samples) -> np.ndarray:
+    """The frames at the window ends of a chain: every window's start and the last window's end."""
+    return np.r_[samples.start, samples.start[-1] + samples.dp[-1]]
+
+
 def chained(samples, xi, first_pose: np.ndarray) -> np.ndarray:
     """The corrected windows composed into a trajectory of the window ends, starting at ``first_pose``
     (``[N + 1, 4, 4]``): what replacing the VO by the corrected windows gives (chapter 8)."""
@@ -62,9 +67,7 @@ def chained_segment_errors(samples, xi, gt: np.ndarray) -> dict:
     """Segment errors (eq. 32) of :func:`chained` against the ground truth ``gt`` (the sequence's poses)
     at the window ends, with a segment starting at every window end (the authors' step, counted in
     windows): ``seg_trans_pct`` and ``seg_rot_millideg_per_m`` as :func:`metrics.segment_errors`."""
-    _check_chain(samples)
-    ends = np.r_[samples.start, samples.start[-1] + samples.dp[-1]]
-    truth = np.asarray(gt)[ends]
+    truth = np.asarray(gt)[_window_ends(samples)]
     return metrics.segment_errors(chained(samples, xi, truth[0]), truth, step=1)
 
 
@@ -72,8 +75,7 @@ def orientation_drift(samples, xi, gt: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """The distance driven (m) and the orientation error ``ln(C^T C_hat)`` (rad, ``[N + 1, 3]``, signed;
     the second component is the heading, about the camera's y axis) of :func:`chained` at each window end,
     against ``gt``: how a consistent per-window rotation adds up."""
-    ends = np.r_[samples.start, samples.start[-1] + samples.dp[-1]]
-    truth = np.asarray(gt)[ends]
+    truth = np.asarray(gt)[_window_ends(samples)]
     err = se3_inv(truth) @ chained(samples, xi, truth[0])
     dist = np.r_[0.0, np.cumsum(np.linalg.norm(samples.T_true[:, :3, 3], axis=1))]
     return dist, se3_log(err, check=False)[:, 3:]
