@@ -13,16 +13,16 @@ from __future__ import annotations
 import numpy as np
 
 from dpclite.evaluation import metrics
-from dpclite.geometry.lie import se3_exp, se3_inv, se3_log
+from dpclite.evaluation.decompose import apply_correction
+from dpclite.geometry.lie import se3_inv, se3_log
 from dpclite.geometry.trajectory import poses_from_relative
 
 
 def corrected(samples, xi) -> np.ndarray:
     """The corrected window motions ``exp(xi^) That_{i,i+dp}`` (eq. 4), ``[N, 4, 4]``."""
-    xi = np.asarray(xi, dtype=float)
-    if xi.shape != (len(samples), 6):
-        raise ValueError(f"xi must be [{len(samples)}, 6] (one correction per window), got {xi.shape}")
-    return se3_exp(xi) @ samples.T_vo
+    if np.shape(xi) != (len(samples), 6):
+        raise ValueError(f"xi must be [{len(samples)}, 6] (one correction per window), got {np.shape(xi)}")
+    return apply_correction(samples.T_vo, xi)
 
 
 def window_errors(samples, xi) -> dict:
