@@ -5,8 +5,7 @@ For each ``--world-seeds`` N (``DPCLITE_WORLD_SEED``, as ``python -m dpclite cou
 script builds that world (cached under ``data/synthetic/``), runs
 :func:`dpclite.learning.positive_control.run` on its fold 0 with chapter 7's settings, and prints the held-out
 R^2 of the planted yaw, the shuffled-quads control's R^2 and the share of the plant's segment error removed,
-with the verdict of chapter 7's thresholds (networks: R^2 >= 0.8, at least two thirds removed, shuffled
-R^2 <= 0.1, best epoch after 0; blind corrections: R^2 <= 0.1).
+with what fails of chapter 7's checks (:func:`dpclite.learning.positive_control.failed_checks`).
 
     python benchmarks/positive_control_worlds.py [--world-seeds 3 11] [--epochs 8] [--json OUT]
 """
@@ -19,28 +18,6 @@ import os
 import time
 
 import torch
-
-NETS, BLIND = ("pose", "rotation", "yaw"), ("constant", "linear")
-
-
-def verdict(control: dict) -> list[str]:
-    """The chapter's checks of the control that fail (an empty list when all hold)."""
-    failed = []
-    for name in NETS:
-        c = control["correctors"][name]
-        if c["r2"]["yaw"] < 0.8:
-            failed.append(f"{name}: R^2 {c['r2']['yaw']:.3f} < 0.8")
-        if c["r2_shuffled"]["yaw"] > 0.1:
-            failed.append(f"{name}: shuffled R^2 {c['r2_shuffled']['yaw']:.3f} > 0.1")
-        if min(c["segment"]["window_ends"].values()) < 100 * 2 / 3:
-            failed.append(f"{name}: removed {c['segment']['window_ends']} < 2/3")
-        if c["best_epoch"] == 0:
-            failed.append(f"{name}: best epoch 0")
-    for name in BLIND:
-        if control["correctors"][name]["r2"]["yaw"] > 0.1:
-            failed.append(f"{name}: R^2 {control['correctors'][name]['r2']['yaw']:.3f} > 0.1")
-    return failed
-
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,7 +36,7 @@ def main() -> None:
         root = experiment.synthetic_root("small")
         fold = experiment.folds(root)[0]
         control = positive_control.run(root, fold.train, fold.val, fold.test[0], scale_rad=0.005, epochs=args.epochs)
-        failed = verdict(control)
+        failed = positive_control.failed_checks(control)
         rows[seed] = dict(failed=failed, seconds=time.perf_counter() - t0, load=os.getloadavg()[0],
                           correctors={n: dict(r2=c["r2"]["yaw"], r2_shuffled=(c["r2_shuffled"] or {}).get("yaw"),
                                               removed=c["segment"]["window_ends"], best_epoch=c.get("best_epoch"))

@@ -285,3 +285,21 @@ def test_run_end_to_end_on_a_tiny_world(tiny_world, tmp_path, monkeypatch):
         pc.run(tiny_world, ["00"], "00", "02", 0.005, out=out)
     with pytest.raises(ValueError, match="unknown corrector"):
         pc.run(tiny_world, ["00"], "01", "02", 0.005, out=out, correctors=("oracle",))
+
+
+def _control_result(r2=0.95, shuffled=-0.9, removed=90.0, best_epoch=5, blind_r2=0.0):
+    nets = {n: {"r2": {"yaw": r2}, "r2_shuffled": {"yaw": shuffled}, "best_epoch": best_epoch,
+                "segment": {"window_ends": {"seg_trans_pct": removed, "seg_rot_millideg_per_m": removed}}}
+            for n in pc.CONTROL_NETWORKS}
+    blind = {n: {"r2": {"yaw": blind_r2}} for n in pc.CONTROL_BLIND}
+    return {"correctors": {**nets, **blind}}
+
+
+def test_failed_checks_names_each_broken_condition_and_nothing_else():
+    assert pc.failed_checks(_control_result()) == []
+    for kwargs, word in ((dict(r2=0.79), "R^2 0.790"), (dict(shuffled=0.2), "shuffled"), (dict(removed=60.0), "removed"),
+                         (dict(best_epoch=0), "best epoch 0")):
+        failed = pc.failed_checks(_control_result(**kwargs))
+        assert len(failed) == len(pc.CONTROL_NETWORKS) and all(word in f for f in failed), failed
+    failed = pc.failed_checks(_control_result(blind_r2=0.11))
+    assert [f.split(":")[0] for f in failed] == list(pc.CONTROL_BLIND)

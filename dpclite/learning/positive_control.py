@@ -650,6 +650,34 @@ def run(root, train, val, test: str, scale_rad: float = 0.005, exp: str = "plain
 
 
 # --------------------------------------------------------------------------- the figure
+#: What the control must show (issue thresholds, asserted in chapter 7): each network's held-out R^2 of the
+#: planted yaw, the share of the plant's segment error it removes, and the R^2 at most for controls that must fail.
+CONTROL_NETWORKS = tuple(TARGET_AXES)                                               # pose, rotation, yaw
+CONTROL_BLIND = tuple(c for c in DEFAULT_CORRECTORS if c not in TARGET_AXES)      # constant, linear
+MIN_R2, MIN_REMOVED_PCT, MAX_CONTROL_R2 = 0.8, 100 * 2 / 3, 0.1
+
+
+def failed_checks(result: dict) -> list[str]:
+    """The checks of a :func:`run` result that fail (empty when the control holds): every network learns the
+    plant (R^2 >= MIN_R2, at least MIN_REMOVED_PCT of its segment error removed, best epoch after 0) and its
+    shuffled quads do not (R^2 <= MAX_CONTROL_R2); neither do the blind corrections."""
+    failed = []
+    for name in CONTROL_NETWORKS:
+        c = result["correctors"][name]
+        if c["r2"]["yaw"] < MIN_R2:
+            failed.append(f"{name}: R^2 {c['r2']['yaw']:.3f} < {MIN_R2}")
+        if c["r2_shuffled"]["yaw"] > MAX_CONTROL_R2:
+            failed.append(f"{name}: shuffled R^2 {c['r2_shuffled']['yaw']:.3f} > {MAX_CONTROL_R2}")
+        if min(c["segment"]["window_ends"].values()) < MIN_REMOVED_PCT:
+            failed.append(f"{name}: removed {c['segment']['window_ends']} < {MIN_REMOVED_PCT:.0f} %")
+        if c["best_epoch"] == 0:
+            failed.append(f"{name}: best epoch 0")
+    for name in CONTROL_BLIND:
+        if result["correctors"][name]["r2"]["yaw"] > MAX_CONTROL_R2:
+            failed.append(f"{name}: R^2 {result['correctors'][name]['r2']['yaw']:.3f} > {MAX_CONTROL_R2}")
+    return failed
+
+
 def predicted_vs_planted_figure(result: dict, title: str | None = None):
     """One panel per corrector of :func:`run`'s ``result``: its predicted planted yaw (``phi_y`` of ``xi``
     minus the natural target, mrad) against the planted yaw, with the shuffled quads' predictions (grey),
