@@ -46,7 +46,8 @@ import numpy as np
 from dpclite import parallel, paths
 from dpclite.datasets import kitti
 from dpclite.datasets import sim_effects as fx
-from dpclite.datasets.sim_render import Camera, Scene, make_textures, render
+from dpclite.datasets.sim_render import Camera, Scene, render
+from dpclite.datasets.texture_cache import textures as cached_textures
 from dpclite.datasets.sim_traffic import make_traffic, traffic_scene
 from dpclite.datasets.sim_world import (CAMERA_HEIGHT, add_markers, drive, populate, random_route, replay, resample_path,
                                road_grid, route_path, terrain)
@@ -407,8 +408,9 @@ def render_setup(params: SimParams):
 
 
 def world_textures(params: SimParams):
-    """The textures a world of ``params`` is rendered with (the hard facades' extra ones when used)."""
-    return make_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
+    """The textures a world of ``params`` is rendered with (the hard facades' extra ones when used),
+    generated once per seed and kept on disk (:mod:`dpclite.datasets.texture_cache`)."""
+    return cached_textures(params.seed, extra=bool(params.repetitive_fraction or params.bland_fraction))
 
 
 def iter_frames(params: SimParams, index: int, world: World | None = None, sensor: "Sensor | None" = None,
