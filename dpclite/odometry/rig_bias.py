@@ -13,7 +13,10 @@ nothing, since the same error sits in both frames.
 - :func:`rig_measurements`: the four numbers ``(uL, vL, uR, vR)`` of points seen by a rig whose
   right camera is rotated away from the rectified model;
 - :func:`standstill_error`: the target ``e = log(T T_hat^-1)`` (eq. 1, with ``T = I``) of the S-VO's
-  solve (eq. 28) on such a rig standing still.
+  solve (eq. 28) on such a rig standing still;
+- :func:`closed_form_roll`: chapter 6's first-order answer for the in-plane part, ``r = a/2 Σx²/(Σx²+Σy²)``
+  over the image's pixels (the solve's ``e_z``), with :func:`image_points` and :func:`course_camera` to
+  check it against :func:`standstill_error` without a dataset.
 """
 
 from __future__ import annotations
@@ -40,6 +43,42 @@ def rig_measurements(cam: StereoCamera, points: np.ndarray, right_rotation) -> n
 def street_points(rng: np.random.Generator, n: int = 400) -> np.ndarray:
     """``n`` points spread as a street's features are (15 m either side, 3 m up to the road, 5-40 m ahead)."""
     return np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-3, 1.6, n), rng.uniform(5, 40, n)])
+
+
+def course_camera(resolution: str = "half") -> tuple[StereoCamera, tuple[int, int]]:
+    """The rectified gray pair the course's worlds write to ``calib.txt`` (KITTI 06's, scaled to
+    ``resolution``) and its image size ``(width, height)``: what ``StereoCamera.from_sequence`` reads
+    back from a generated sequence, without building one."""
+    from dpclite.datasets.sim import true_projections
+
+    P, size = true_projections(resolution)
+    K = P[0][:, :3]
+    b = float(np.linalg.solve(K, P[0][:, 3] - P[1][:, 3])[0])  # right centre minus left one, x (m)
+    return StereoCamera(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), b), size
+
+
+def image_points(cam: StereoCamera, width: int, height: int, rng: np.random.Generator, n: int = 2000,
+                 depth: tuple[float, float] = (5.0, 40.0)) -> np.ndarray:
+    """``n`` points ``[n, 3]`` (left camera frame) seen uniformly over the left image's pixels
+    (``-0.5 .. width - 0.5`` by ``-0.5 .. height - 0.5``) at depths uniform in ``depth`` (m): the
+    spread of pixels :func:`closed_form_roll` sums over."""
+    u = rng.uniform(-0.5, width - 0.5, n)
+    v = rng.uniform(-0.5, height - 0.5, n)
+    z = rng.uniform(depth[0], depth[1], n)
+    return np.column_stack([(u - cam.cu) / cam.fx * z, (v - cam.cv) / cam.fy * z, z])
+
+
+def closed_form_roll(width: int, height: int, cx: float, cy: float, a: float) -> float:
+    """The roll ``r`` (rad) of the four-number S-VO standing still with its right image rotated by ``a``
+    (rad) in its own plane, to first order in ``a`` (chapter 6's Theory): the solve (eq. 28) minimises
+    ``Σ 2 r² y² + r² x² + (a - r)² x²`` with ``x = u - cx``, ``y = v - cy``, so
+    ``r = a/2 Σx² / (Σx² + Σy²)``, here summed over every pixel centre of a ``width`` x ``height`` image.
+    It is the ``phi_z`` of :func:`standstill_error` for points spread evenly over the image
+    (:func:`image_points`): ``a / 2`` for an image much wider than tall, ``a / 4`` for a square one
+    centred on its principal point."""
+    x2 = float(np.sum((np.arange(width) - cx) ** 2)) * height  # Σx² over the width x height grid
+    y2 = float(np.sum((np.arange(height) - cy) ** 2)) * width
+    return 0.5 * a * x2 / (x2 + y2)
 
 
 def standstill_error(cam: StereoCamera, right_rotation, right_row: bool = True, points: np.ndarray | None = None,
