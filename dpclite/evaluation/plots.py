@@ -7,6 +7,8 @@
   first camera frame) of the ground truth, the S-VO and the corrected estimates;
 - :func:`removed_figure`: the share of the S-VO's segment errors each fused correction removed,
   per table, beside the paper's DPC-Net (chapter 9);
+- :func:`shares_figure` and :func:`svo_figure` (chapter 9.5, one claim each): the shares of a few
+  rows with a claim's thresholds, and the S-VO's segment errors beside the paper's;
 - :func:`ablation_figure` and :func:`worst_frames_figure` (chapter 6): the S-VO's errors per
   effect of the synthetic world, against the range of real KITTI, and the frames where it
   errs most.
@@ -168,6 +170,89 @@ def removed_figure(tables_doc: dict, title: str = "Share of the S-VO's segment e
     fig.suptitle(title)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.legend(handles, labels, loc="upper right", fontsize=8)
+    return fig
+
+
+SEG_COLUMNS = (("seg_trans_pct", "translation"), ("seg_rot_millideg_per_m", "rotation"))
+
+
+def shares_figure(tables_doc: dict, rows, keys=("table1", "table2"), lines: dict | None = None,
+                  title: str = "Share of the S-VO's segment error removed"):
+    """One panel per table of ``keys``: for each row of ``rows`` (names of ``tables.CORRECTED``) two bars,
+    the share of the translational and of the rotational segment error its fused correction removed
+    (mean over the test sequences); open diamonds: the paper's mean for the same kind of row;
+    ``lines = {table_key: {label: (translation %, rotation %)}}``: a claim's thresholds, dashed (one
+    black line where both are equal, else one per error in the bars' colours)."""
+    import matplotlib.pyplot as plt
+
+    from dpclite.evaluation import tables as tab
+
+    rows, keys = list(rows), [k for k in keys if k in tables_doc]
+    fig, axes = plt.subplots(1, len(keys), figsize=(1.0 + 1.5 * len(rows) * len(keys) + 1.5 * len(keys), 3.4),
+                             squeeze=False)
+    x, w = np.arange(len(rows)), 0.38
+    for ax, key in zip(axes[0], keys):
+        got = tab.removed_mean(tables_doc[key])
+        for j, (col, label) in enumerate(SEG_COLUMNS):
+            xj = x + (j - 0.5) * w
+            ax.bar(xj, [got.get(f"{n}/posegraph", {}).get(col, np.nan) for n in rows], w, color=f"C{j}", label=label)
+            ref = np.array([(tab.paper_removed_mean(key, n) or {}).get(col, np.nan) for n in rows], dtype=float)
+            if np.isfinite(ref).any():
+                ax.plot(xj, ref, "D", mfc="none", mec="k", ms=7, label="the paper (KITTI 00/02/05, mean)" if j else None)
+        styles = iter(("--", ":", "-."))
+        for label, (t, r) in (lines or {}).get(key, {}).items():
+            ls = next(styles)
+            if t == r:
+                ax.axhline(t, color="k", ls=ls, lw=1, label=label)
+            else:
+                for j, v in enumerate((t, r)):
+                    ax.axhline(v, color=f"C{j}", ls=ls, lw=1, label=f"{label}, {SEG_COLUMNS[j][1]}")
+        ax.axhline(0, color="k", lw=0.6)
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo, hi + 0.45 * (hi - lo))  # room above the bars for the legend
+        ax.set_xticks(x, rows)
+        ax.set_xlim(-0.7, len(rows) - 0.3)
+        ax.set(title=tables_doc[key]["title"].replace(" (this run)", ""), xlabel="fused correction",
+               ylabel="segment error removed (%)")
+        ax.legend(fontsize=7, loc="upper center", ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def svo_figure(tables_doc: dict, title: str = "The S-VO's segment errors beside the paper's S-VO"):
+    """Three panels: the undistorted S-VO's mean segment errors (translation %, rotation millideg/m;
+    ``table1``, mean over the test sequences) beside the paper's S-VO on 00, 02, 05, the band within a
+    factor of two of the paper's shaded; and the translational error on distorted images over that on
+    undistorted ones (``table2``'s ``svo`` and ``svo-undistorted`` rows) beside the paper's ratio."""
+    import matplotlib.pyplot as plt
+
+    from dpclite.evaluation import tables as tab
+
+    def ours(key, row, col):
+        return float(np.mean([s["rows"][row][col] for s in tables_doc[key]["sequences"].values()]))
+
+    paper = {s: rows["S-VO"] for s, (_, rows) in tab.PAPER["table1"].items()}
+    paper2 = {s: rows["S-VO"] for s, (_, rows) in tab.PAPER["table2"].items()}
+    names = [f"paper {s}" for s in paper] + ["this run"]
+    colors = ["0.6"] * len(paper) + ["C0"]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+    for ax, (k, (col, label)), unit in zip(axes, enumerate(SEG_COLUMNS, start=2), ("%", "millideg / m")):
+        ref = [v[k] for v in paper.values()]
+        ax.bar(names, ref + [ours("table1", "svo", col)], color=colors)
+        ax.axhspan(0.5 * min(ref), 2 * max(ref), color="C2", alpha=0.15, zorder=0,
+                   label="within a factor of two of the paper's")
+        ax.set(title=f"undistorted: segment {label}", ylabel=f"mean segment error ({unit})")
+        ax.legend(fontsize=7)
+    ratio = [paper2[s][2] / paper[s][2] for s in paper]
+    if "table2" in tables_doc:
+        ratio.append(ours("table2", "svo", "seg_trans_pct") / ours("table2", "svo-undistorted", "seg_trans_pct"))
+    axes[2].bar(names[:len(ratio)], ratio, color=colors[:len(ratio)])
+    axes[2].axhline(1.5, color="k", ls="--", lw=1, label="1.5")
+    axes[2].set(title="distorted / undistorted, translation", ylabel="ratio of the segment errors (-)")
+    axes[2].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
     return fig
 
 
