@@ -34,7 +34,7 @@ from machine_info import machine_description
 
 from dpclite import experiment, paths
 from dpclite.evaluation.metrics import evaluate_trajectory
-from dpclite.learning.correct import apply_corrections, fusion_covariances, load_corrector
+from dpclite.learning.correct import correct_sequence, load_corrector
 from dpclite.learning.dataset import load_sequences
 from dpclite.learning.dpcnet import PRESETS
 from dpclite.paper import CORRECTORS
@@ -54,23 +54,19 @@ def score_fold(exp: str, root: Path, fold, camera: str, size, shuffle_seed: int)
     """Shares removed on the fold's test drive by every corrector (fused) and every network shuffled."""
     test_dp = experiment.DP[exp][1]
     (data,) = load_sequences(root, [fold.test[0]], camera, size, progress=False)
-    samples = data.samples((test_dp,), "nonoverlapping")
     svo = evaluate_trajectory(data.vo, data.gt)
     rows, best = {}, {}
     for name, (model, loss) in CORRECTORS.items():
         path = experiment.trained_corrector(root, fold, experiment.train_config(model, loss, exp, camera=camera),
                                             progress=lambda m: None)
         corrector = load_corrector(path)
-        sv, sc = fusion_covariances(corrector, data, "training")
-        frames = {data.seq_id: data.frames} if corrector.sees_images else None
-        xi = corrector.predict(samples, frames)
-        rows[name] = removed(svo, evaluate_trajectory(apply_corrections(data.vo, test_dp, xi, "posegraph", sv, sc),
-                                                      data.gt))
+        own = correct_sequence(corrector, data, test_dp, "posegraph", "training")[0]
+        rows[name] = removed(svo, evaluate_trajectory(own, data.gt))
         if name in NETWORKS:
             best[name] = int(corrector.payload["best_epoch"])
-            xs = corrector.predict(samples, frames, shuffle_images=np.random.default_rng(shuffle_seed))
-            rows[f"{name} shuffled"] = removed(svo, evaluate_trajectory(
-                apply_corrections(data.vo, test_dp, xs, "posegraph", sv, sc), data.gt))
+            shuffled = correct_sequence(corrector, data, test_dp, "posegraph", "training",
+                                        shuffle_images=np.random.default_rng(shuffle_seed))[0]
+            rows[f"{name} shuffled"] = removed(svo, evaluate_trajectory(shuffled, data.gt))
     return {"test": fold.test[0], "svo": [svo[c] for c in COLS], "removed": rows, "best_epoch": best}
 
 

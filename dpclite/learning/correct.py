@@ -39,15 +39,22 @@ def apply_corrections(vo_poses: np.ndarray, dp: int, xi: np.ndarray,
     raise ValueError(f"--fuse must be posegraph or none, got {fuse!r}")
 
 
-def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "posegraph", sigma_v: str = "training"):
+def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "posegraph", sigma_v: str = "training",
+                     shuffle_images: np.random.Generator | None = None):
     """Correct one sequence (a :class:`dpclite.learning.dataset.SequenceData`; its frames must
     be of the model's camera and size when the corrector sees images).
 
+    ``shuffle_images``: a generator that permutes the image quads among the windows (the
+    shuffled-images control: the same corrector, each window shown another window's images;
+    a corrector that sees no image is unchanged by it).
     Returns ``(poses [N, 4, 4], samples, xi [n, 6])``: the corrected trajectory, the test
     windows (non-overlapping, length ``dp``) and each window's predicted correction.
     """
     samples = data.samples((dp,), "nonoverlapping")
-    xi = corrector.predict(samples, {data.seq_id: data.frames} if corrector.sees_images else None)
+    if corrector.sees_images:
+        xi = corrector.predict(samples, {data.seq_id: data.frames}, shuffle_images=shuffle_images)
+    else:
+        xi = corrector.predict(samples, None)
     sv, sc = fusion_covariances(corrector, data, sigma_v) if fuse == "posegraph" else (None, None)
     return apply_corrections(data.vo, dp, xi, fuse, sv, sc), samples, xi
 
