@@ -73,3 +73,13 @@ def test_closed_form_roll_is_what_the_solve_gives(size):
     e = standstill_error(cam, (0.0, 0.0, a), points=image_points(cam, W, H, np.random.default_rng(7)))
     r = closed_form_roll(W, H, cam.cu, cam.cv, a)
     assert e[5] == pytest.approx(r, rel=0.01 if H < W else 0.06)
+
+
+def test_course_camera_is_what_a_generated_sequence_reads_back(tmp_path, monkeypatch):
+    from dpclite.datasets.kitti import Sequence
+    from dpclite.datasets.sim import synthetic_dataset
+    from dpclite.odometry.stereo_camera import StereoCamera
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path))
+    root = synthetic_dataset("small", preset="kitti", name="cam", n_sequences=1, n_frames=2)
+    assert course_camera()[0] == StereoCamera.from_sequence(Sequence(root, "00"))

@@ -52,9 +52,7 @@ def course_camera(resolution: str = "half") -> tuple[StereoCamera, tuple[int, in
     from dpclite.datasets.sim import true_projections
 
     P, size = true_projections(resolution)
-    K = P[0][:, :3]
-    b = float(np.linalg.solve(K, P[0][:, 3] - P[1][:, 3])[0])  # right centre minus left one, x (m)
-    return StereoCamera(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), b), size
+    return StereoCamera.from_projections(P[0], P[1]), size
 
 
 def image_points(cam: StereoCamera, width: int, height: int, rng: np.random.Generator, n: int = 2000,

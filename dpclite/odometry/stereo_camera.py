@@ -61,6 +61,13 @@ class StereoCamera:
                              f"by={self.by}, bz={self.bz}")
 
     @classmethod
+    def from_projections(cls, P_left: np.ndarray, P_right: np.ndarray) -> "StereoCamera":
+        """The model of a rectified pair given by its 3x4 projections (KITTI's ``P0``/``P1`` or ``P2``/``P3``)."""
+        from dpclite.datasets.kitti import projection_centre
+
+        return cls._from_offset(P_left[:, :3], projection_centre(P_right) - projection_centre(P_left))
+
+    @classmethod
     def from_sequence(cls, seq, camera: str = "gray") -> "StereoCamera":
         """The model of a ``dpclite.kitti.Sequence`` pair ("gray": cams 0/1, "colour": 2/3).
 
@@ -69,8 +76,13 @@ class StereoCamera:
         colour pair of real KITTI; the y and z offsets of the centres go to ``by``/``bz``.
         """
         left, right = camera_indices(camera)
-        K = np.asarray(seq.K(left), dtype=np.float64)
-        c = np.asarray(seq.camera_centre(right), dtype=np.float64) - np.asarray(seq.camera_centre(left), dtype=np.float64)
+        return cls._from_offset(seq.K(left), np.asarray(seq.camera_centre(right), dtype=np.float64)
+                                - np.asarray(seq.camera_centre(left), dtype=np.float64))
+
+    @classmethod
+    def _from_offset(cls, K, centre_offset) -> "StereoCamera":
+        """From the left camera's intrinsics and the right centre minus the left one (m)."""
+        K, c = np.asarray(K, dtype=np.float64), centre_offset
         return cls(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(c[0]), float(c[1]),
                    float(c[2]))
 
