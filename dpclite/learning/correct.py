@@ -51,10 +51,8 @@ def correct_sequence(corrector: LoadedCorrector, data, dp: int, fuse: str = "pos
     windows (non-overlapping, length ``dp``) and each window's predicted correction.
     """
     samples = data.samples((dp,), "nonoverlapping")
-    if corrector.sees_images:
-        xi = corrector.predict(samples, {data.seq_id: data.frames}, shuffle_images=shuffle_images)
-    else:
-        xi = corrector.predict(samples, None)
+    frames = {data.seq_id: data.frames} if corrector.sees_images else None
+    xi = corrector.predict(samples, frames, shuffle_images=shuffle_images)
     sv, sc = fusion_covariances(corrector, data, sigma_v) if fuse == "posegraph" else (None, None)
     return apply_corrections(data.vo, dp, xi, fuse, sv, sc), samples, xi
 
