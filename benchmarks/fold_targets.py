@@ -34,56 +34,39 @@ from machine_info import machine_description
 
 from dpclite import experiment, paths
 from dpclite.evaluation.metrics import evaluate_trajectory
-from dpclite.learning.correct import correct_sequence, load_corrector
 from dpclite.learning.dataset import load_sequences
-from dpclite.learning.dpcnet import PRESETS
 from dpclite.paper import CORRECTORS
+from dpclite.evaluation.shuffled import COLUMNS as COLS, drive_shares
 from dpclite.evaluation.tables import paper_removed_mean
 
 NETWORKS = ("pose", "rotation", "yaw", "residual")
-COLS = ("seg_trans_pct", "seg_rot_millideg_per_m")
-PAPER_ROWS = {"pose": "pose", "rotation": "rotation", "yaw": "yaw"}
 
 
-def removed(svo: dict, row: dict) -> tuple[float, float]:
-    """Share of the S-VO's segment errors removed (%), translation and rotation."""
-    return tuple(100.0 * (1.0 - row[c] / svo[c]) for c in COLS)
-
-
-def score_fold(exp: str, root: Path, fold, camera: str, size, shuffle_seed: int) -> dict:
+def score_fold(exp: str, root: Path, fold, camera: str, shuffle_seed: int) -> dict:
     """Shares removed on the fold's test drive by every corrector (fused) and every network shuffled."""
-    test_dp = experiment.DP[exp][1]
-    (data,) = load_sequences(root, [fold.test[0]], camera, size, progress=False)
+    (data,) = load_sequences(root, [fold.test[0]], None, progress=False)
     svo = evaluate_trajectory(data.vo, data.gt)
-    rows, best = {}, {}
-    for name, (model, loss) in CORRECTORS.items():
-        path = experiment.trained_corrector(root, fold, experiment.train_config(model, loss, exp, camera=camera),
-                                            progress=lambda m: None)
-        corrector = load_corrector(path)
-        own = correct_sequence(corrector, data, test_dp, "posegraph", "training")[0]
-        rows[name] = removed(svo, evaluate_trajectory(own, data.gt))
-        if name in NETWORKS:
-            best[name] = int(corrector.payload["best_epoch"])
-            shuffled = correct_sequence(corrector, data, test_dp, "posegraph", "training",
-                                        shuffle_images=np.random.default_rng(shuffle_seed))[0]
-            rows[f"{name} shuffled"] = removed(svo, evaluate_trajectory(shuffled, data.gt))
-    return {"test": fold.test[0], "svo": [svo[c] for c in COLS], "removed": rows, "best_epoch": best}
+    got = drive_shares(exp, root, fold, camera, CORRECTORS, shuffle_seed, progress=lambda m: None)
+    rows = {name: tuple(v["own"]) for name, v in got.items()}
+    rows.update({f"{name} shuffled": tuple(got[name]["shuffled"]) for name in NETWORKS})
+    return {"test": fold.test[0], "svo": [svo[c] for c in COLS], "removed": rows,
+            "best_epoch": {name: got[name]["best_epoch"] for name in NETWORKS}}
 
 
 def targets(mean: dict, best: dict, key: str) -> list[tuple[str, bool]]:
     """The issue's targets for one table: ``[(statement, holds)]``."""
     out = []
-    paper = {n: paper_removed_mean(key, n) for n in PAPER_ROWS}
+    ref_pose = paper_removed_mean(key, "pose")  # the paper's DPC-Net (pose) row of this table
     if key == "table1":
         for j, col in enumerate(COLS):
-            ref = paper["pose"][col]
+            ref = ref_pose[col]
             out.append((f"pose removes >= 80 % of the constant's {col} share", mean["pose"][j] >= 0.8 * mean["constant"][j]))
             out.append((f"pose removes >= the paper's {ref:.0f} % ({col})", mean["pose"][j] >= ref))
     else:
         nets = ("pose", "rotation", "residual")
         top = max(nets, key=lambda n: sum(mean[n]))
         for j, col in enumerate(COLS):
-            ref = paper["pose"][col]
+            ref = ref_pose[col]
             out.append((f"best network ({top}) beats both blind corrections ({col})",
                         mean[top][j] > max(mean["constant"][j], mean["linear"][j])))
             out.append((f"best network ({top}) removes >= the paper's {ref:.0f} % ({col})", mean[top][j] >= ref))
@@ -107,11 +90,10 @@ def main() -> None:
     t0 = time.perf_counter()
     root = experiment.synthetic_root()
     camera = experiment.camera(root)
-    size = PRESETS[experiment.network_preset()].input_size
     doc = {}
     for exp, key in (("plain", "table1"), ("distorted", "table2")):
         r = root if exp == "plain" else experiment.distorted_root(root)
-        folds = [score_fold(exp, r, f, camera, size, args.shuffle_seed) for f in experiment.folds(r, "all")]
+        folds = [score_fold(exp, r, f, camera, args.shuffle_seed) for f in experiment.folds(r, "all")]
         names = list(folds[0]["removed"])
         mean = {n: [float(np.mean([f["removed"][n][j] for f in folds])) for j in range(2)] for n in names}
         best = {n: [f["best_epoch"][n] for f in folds] for n in NETWORKS}
