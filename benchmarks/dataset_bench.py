@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from machine_info import disk_description, machine_description
+from machine_info import cpu_times, disk_description, machine_description, steal_description
 
 from dpclite import kitti
 from dpclite.datasets.distortion import distort_dataset
@@ -68,6 +68,7 @@ def main() -> None:
     base.mkdir(parents=True, exist_ok=True)
     print(disk_description(base))
     os.environ["DPCLITE_DATA"] = str(base / "data")  # fresh caches: nothing is read from an earlier run
+    start = cpu_times()
     try:
         t0 = time.perf_counter()
         root = synthetic_dataset("small", preset=args.preset, root=base / "sim", force=True, **over)
@@ -85,6 +86,7 @@ def main() -> None:
         print(f"total  : {total:7.1f} s ({total / 60:.1f} min; goal about 5 min): build {t_build:.0f} s, distort "
               f"{t_dist:.0f} s, S-VO over both {t_vo:.0f} s")
         print(machine_description())
+        print(steal_description(start))
     finally:
         if not args.keep and not args.out:
             shutil.rmtree(base, ignore_errors=True)

@@ -44,3 +44,28 @@ def disk_description(path) -> str:
         pass
     where = f"{best[0]} mounted at {best[1]} ({best[2]})" if best else "its disk"
     return f"{path}: on {where}, {free:.0f} GiB free"
+
+
+def cpu_times() -> list[int] | None:
+    """The machine's CPU time counters (the ``cpu`` line of /proc/stat: user, nice, system, idle,
+    iowait, irq, softirq, steal, ...), or None where there is no /proc/stat."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    return [int(x) for x in fields[1:9]] if fields and fields[0] == "cpu" and len(fields) >= 9 else None
+
+
+def steal_description(before: list[int] | None, after: list[int] | None = None) -> str:
+    """One line: the share of CPU time the hypervisor gave to other machines ("steal") and the share
+    left idle since ``before`` (:func:`cpu_times`). On a shared virtual machine a high steal share
+    slows every number down though the load is low."""
+    after = cpu_times() if after is None else after
+    if before is None or after is None:
+        return "CPU steal: not known here (no /proc/stat)"
+    delta = [b - a for a, b in zip(before, after)]
+    total = sum(delta)
+    if total <= 0:
+        return "CPU steal: no time elapsed"
+    return f"CPU steal {100 * delta[7] / total:.1f} %, idle {100 * delta[3] / total:.1f} % of the CPU time since the start"

@@ -1,0 +1,139 @@
+"""What bounds the default dataset's build: the CPU time each stereo frame costs, stage by stage.
+
+Issue 25 asks that building the default data (six `kitti`-preset drives, their distorted copy, the
+S-VO over both) stays within 5 minutes on an idle 2-core machine. ``dataset_bench.py`` times the
+build itself; this script measures why it takes what it takes. It renders one drive (or its
+first ``--frames`` frames) in memory (one process, one thread), writes them as the dataset does,
+distorts them (:mod:`dpclite.datasets.distortion`) and runs the S-VO over both copies, timing each
+stage and the S-VO's parts (KLT tracking, detection, RANSAC, the Gauss-Newton refinement, the
+covariance). Then it prints the floor: the frames of the whole default dataset times the cost of
+one frame, spread over the worker processes, against the 300-second goal. The floor leaves out
+process start-up, the last drive of a stage running alone and what processes side by side cost
+each other (shared caches and memory), so a build takes longer than it.
+
+    python benchmarks/build_floor.py [--frames N] [--drive 0] [--seed N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # as each worker process of the build runs
+
+import cv2
+import numpy as np
+
+from machine_info import cpu_times, machine_description, steal_description
+
+from dpclite import kitti
+from dpclite.datasets import distortion, sim
+from dpclite.odometry import stereo_features, vo
+from dpclite.odometry.stereo_camera import StereoCamera
+from dpclite.paths import workers
+
+GOAL_S = 300.0
+VO_PARTS = {  # module, function, label: the S-VO's parts (nested calls are inside their callers)
+    "klt": (stereo_features, "_klt", "KLT (4 calls a frame)"),
+    "detect": (stereo_features, "detect", "keypoint detection"),
+    "ransac": (vo, "ransac", "3-point RANSAC"),
+    "gauss_newton": (vo, "gauss_newton", "Gauss-Newton refinement"),
+    "motion_covariance": (vo, "motion_covariance", "covariance"),
+}
+
+
+def timed(fn, totals: dict, key: str):
+    """``fn`` wrapped so that its wall time adds up in ``totals[key]``."""
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            totals[key] = totals.get(key, 0.0) + time.perf_counter() - t0
+    return wrapper
+
+
+def run_vo(cam: StereoCamera, pairs: list) -> tuple[float, dict]:
+    """Seconds per frame of the S-VO over ``pairs``, and of each of its parts (:data:`VO_PARTS`)."""
+    parts: dict = {}
+    originals = {key: getattr(mod, name) for key, (mod, name, _) in VO_PARTS.items()}
+    try:
+        for key, (mod, name, _) in VO_PARTS.items():
+            setattr(mod, name, timed(originals[key], parts, key))
+        estimator = vo.StereoVO(cam, vo.VOParams())
+        t0 = time.perf_counter()
+        for left, right in pairs:
+            estimator.step(left, right)
+        total = time.perf_counter() - t0
+    finally:
+        for key, (mod, name, _) in VO_PARTS.items():
+            setattr(mod, name, originals[key])
+    return total / len(pairs), {k: v / len(pairs) for k, v in parts.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=None, help="the first N frames of the drive (default: all of it)")
+    parser.add_argument("--drive", type=int, default=0, help="which drive of the default dataset (default 0)")
+    parser.add_argument("--seed", type=int, default=None, help="world seed (default: the preset's)")
+    args = parser.parse_args()
+    if args.frames is not None and args.frames < 10:
+        parser.error(f"--frames must be at least 10, got {args.frames}")
+    cv2.setNumThreads(1)
+    start = cpu_times()
+    print(machine_description(), f"| OpenCV {cv2.__version__}, numpy {np.__version__} | one thread")
+    params = sim.scale_params("small", preset="kitti")
+    if args.seed is not None:
+        params = dataclasses.replace(params, seed=args.seed)
+    world = sim.build_world(params, args.drive)
+    n = len(world.drive.poses) if args.frames is None else min(args.frames, len(world.drive.poses))
+    list(sim.iter_frames(params, args.drive, world, stop=2))  # textures and caches warm
+
+    t0 = time.perf_counter()
+    frames = [images for _, images in sim.iter_frames(params, args.drive, world, stop=n)]
+    render = (time.perf_counter() - t0) / n
+    with tempfile.TemporaryDirectory(prefix="dpclite-build-floor-") as tmp:
+        t0 = time.perf_counter()
+        for i, images in enumerate(frames):
+            for k, img in images.items():
+                kitti.write_png(Path(tmp) / f"{k}_{i:06d}.png", img, params.png_compression)
+        write = (time.perf_counter() - t0) / n
+    P_nominal, (W, H) = sim.render_setup(params)[3:]
+    P_written = sim.written_projections(P_nominal, params)
+    model = distortion.for_camera(P_written[0][:, :3], (W, H))
+    t0 = time.perf_counter()
+    distorted = [{k: model.apply(img) for k, img in images.items()} for images in frames]
+    distort = (time.perf_counter() - t0) / n
+    cam = StereoCamera.from_projections(P_written[0], P_written[1])
+    vo_plain, parts = run_vo(cam, [(f[0], f[1]) for f in frames])
+    vo_distorted, _ = run_vo(cam, [(f[0], f[1]) for f in distorted])
+
+    ms = 1e3
+    print(f"\ndrive {args.drive:02d}, frames 0-{n - 1}, ms per stereo frame (one process):")
+    print(f"  render            {render * ms:6.1f}")
+    print(f"  PNG writing       {write * ms:6.1f}")
+    print(f"  distortion        {distort * ms:6.1f}")
+    print(f"  S-VO              {vo_plain * ms:6.1f}")
+    for key, (_, _, label) in VO_PARTS.items():
+        print(f"    {label:26s}{parts.get(key, 0.0) * ms:6.1f}")
+    print(f"  S-VO, distorted   {vo_distorted * ms:6.1f}")
+    per_frame = render + write + distort + vo_plain + vo_distorted
+    print(f"  all               {per_frame * ms:6.1f}")
+
+    total_frames = sum(len(sim.build_world(params, i).drive.poses) for i in range(params.n_sequences))
+    n_workers = workers(params.n_sequences)
+    floor = total_frames * per_frame / n_workers
+    budget = GOAL_S * n_workers / total_frames
+    print(f"\nthe default dataset: {params.n_sequences} drives, {total_frames} stereo frames, {n_workers} processes")
+    print(f"  floor: {total_frames} x {per_frame * ms:.1f} ms / {n_workers} = {floor:.0f} s "
+          f"(goal {GOAL_S:.0f} s: at most {budget * ms:.1f} ms a frame)")
+    print(machine_description())
+    print(steal_description(start))
+
+
+if __name__ == "__main__":
+    main()
