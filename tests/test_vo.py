@@ -406,9 +406,51 @@ def test_motion_gate_keeps_the_scene_when_a_vehicle_fills_the_view(rng):
     assert pose_error(T_off, T)[0] > 1.0
 
 
-def test_motion_gate_falls_back_when_nothing_inside_has_enough_inliers(rng):
-    """A prediction far from every hypothesis (the car started moving before the VO knew it) must not
-    freeze the estimate: with no hypothesis inside the gate holding min_inliers, the best of all wins."""
+def test_motion_gate_without_patience_falls_back_when_nothing_inside_has_enough_inliers(rng):
+    """With ``gate_patience=0`` a prediction far from every hypothesis (the car started moving before
+    the VO knew it) does not freeze the estimate: with no hypothesis inside the gate holding
+    min_inliers, the best of all wins."""
     p, y, T = scene(rng, 200)
-    T_est, inl, _, _ = estimate_motion(CAM, p, y, rng, VOParams(right_row=False), np.eye(4), gate_frames=1)
+    T_est, inl, _, _ = estimate_motion(CAM, p, y, rng, VOParams(right_row=False, gate_patience=0), np.eye(4),
+                                       gate_frames=1)
     assert pose_error(T_est, T)[0] < 1e-6 and inl.all()
+
+
+def test_motion_gate_with_patience_keeps_inside_the_gate(rng):
+    """By default nothing outside the gate wins: the best motion within it comes back with fewer than
+    min_inliers, so that StereoVO bridges the frame instead of trusting a motion 1.1 m off its prediction."""
+    p, y, T = scene(rng, 200)
+    params = VOParams(right_row=False)
+    T_est, inl, _, _ = estimate_motion(CAM, p, y, rng, params, np.eye(4), gate_frames=1)
+    assert params.gate_patience > 0 and inl.sum() < params.min_inliers
+    assert pose_error(T_est, T)[0] > 1.0
+    dev = se3_log(T_est, check=False)  # against the prediction, the identity
+    assert np.linalg.norm(dev[:3]) <= params.gate_m and np.linalg.norm(dev[3:]) <= params.gate_rad
+
+
+def test_stereo_vo_bridges_frames_without_a_motion_in_the_gate_then_drops_it(synthetic_frames, monkeypatch):
+    """StereoVO's side of the patience: while the gated solve finds no motion within the gate (here
+    forced for three calls), each frame is bridged at constant velocity; after ``gate_patience`` of
+    them the next frame is solved without the gate, and once solved the gate is back."""
+    import dpclite.odometry.vo as vo_module
+
+    cam, step, frames = synthetic_frames
+    real = vo_module.estimate_motion
+    calls = []
+
+    def estimate(cam_, p, y, rng, params, T0=None, gate_frames=0):
+        calls.append(gate_frames)
+        T, inl, cost, cov = real(cam_, p, y, rng, params, T0, gate_frames)
+        if gate_frames > 0 and 3 <= len(calls) <= 5:  # the third to fifth solves: nothing inside the gate
+            return T, np.zeros_like(inl), np.inf, np.full((6, 6), np.nan)
+        return T, inl, cost, cov
+
+    monkeypatch.setattr(vo_module, "estimate_motion", estimate)
+    vo = StereoVO(cam, VOParams(gate_patience=3))
+    stats = [vo.step(*f) for f in frames + [frames[-1], frames[-1]]]  # then the camera stands still
+    status = [s["status"] for s in stats]
+    assert status[0] == "first" and status[1:3] == ["ok", "ok"], status
+    assert status[3:6] == ["bridged: no motion within the gate"] * 3, status
+    assert calls[:6] == [0, 1, 1, 1, 1, 0], calls  # ungated until the velocity is known; ungated after 3 misses
+    assert status[6] == "ok" and vo.gate_misses == 0 and calls[6] == 1, (status, calls)
+    assert np.allclose([s["relative"] for s in stats[3:6]], stats[2]["relative"])  # constant velocity

@@ -79,9 +79,15 @@ class VOParams:
     # differs from the constant-velocity prediction by at most gate_m (m) and gate_rad (rad) a frame.
     # A car cannot change its velocity by more in 0.1 s (10 m/s^2 is 0.1 m a frame); a vehicle passing
     # close moves by metres against the scene, so the hypothesis that follows it falls outside.
-    # 0 switches it off; a gated frame with fewer than min_inliers falls back to the best of all.
+    # 0 switches it off.
     gate_m: float = 0.3
     gate_rad: float = 0.03
+    # a gated frame where no motion within the gate has min_inliers (a vehicle filling the view, a
+    # bare stretch with few features) is bridged at constant velocity rather than solved outside the
+    # gate on whatever it holds; after gate_patience such frames in a row the next frame is solved
+    # without the gate (the prediction itself may be wrong: the car started or stopped unseen).
+    # 0: no patience, such a frame falls back at once to the best hypothesis of all.
+    gate_patience: int = 3
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -213,7 +219,8 @@ def relative_covariance(relative: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Generator, T0: np.ndarray | None = None,
            hypotheses: int = 100, gn_steps: int = 4, inlier_px: float = 2.0,
-           gate: tuple[float, float] | None = None, min_inliers: int = 3) -> tuple[np.ndarray, np.ndarray]:
+           gate: tuple[float, float] | None = None, min_inliers: int = 3, fallback: bool = True
+           ) -> tuple[np.ndarray, np.ndarray]:
     """3-point RANSAC on stereo reprojection error; returns ``(T_best, inlier_mask)``.
 
     Every hypothesis is ``gn_steps`` Gauss-Newton steps on 3 random matches from ``T0``
@@ -221,7 +228,9 @@ def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Gener
 
     ``gate = (metres, radians)``: ``T0`` is a prediction, itself one more hypothesis, and the
     winner is the hypothesis with the most inliers among those within the gate of it
-    (``|rho|, |phi|`` of ``log(T T0^-1)``), unless none there has ``min_inliers``: then the best of all.
+    (``|rho|, |phi|`` of ``log(T T0^-1)``). Where none there has ``min_inliers``: with ``fallback``
+    the best of all wins, without it the best within the gate still does (and the caller sees
+    fewer than ``min_inliers``).
     """
     n = len(p)
     if n < 3:
@@ -243,7 +252,7 @@ def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Gener
     if gate is not None:
         dev = se3_log(T @ se3_inv(T0), check=False)
         inside = (np.linalg.norm(dev[:, :3], axis=1) <= gate[0]) & (np.linalg.norm(dev[:, 3:], axis=1) <= gate[1])
-        if np.any(inside & (count >= min_inliers)):
+        if not fallback or np.any(inside & (count >= min_inliers)):
             count = np.where(inside, count, -1)
     best = int(np.argmax(count))
     return T[best], inl[best]
@@ -274,7 +283,9 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
 
     ``gate_frames > 0``: ``T0`` is a trusted constant-velocity prediction over that many frames,
     and RANSAC keeps within ``gate_frames`` times ``params.gate_m``, ``params.gate_rad`` of it
-    (:func:`ransac`; no gate where either is 0).
+    (:func:`ransac`; no gate where either is 0; with ``params.gate_patience > 0`` no fallback
+    outside it: where no motion within the gate has ``min_inliers``, RANSAC's best within it comes
+    back unrefined with its inliers, fewer than ``min_inliers``).
 
     Returns ``(T_t+1,t, inlier_mask, cost, cov)``: ``cost`` and ``cov``
     (:func:`motion_covariance`, left perturbation of ``T_t+1,t``) belong to the final solve,
@@ -284,9 +295,11 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
     if gate_frames > 0 and T0 is not None and params.gate_m > 0 and params.gate_rad > 0:
         gate = (params.gate_m * gate_frames, params.gate_rad * gate_frames)
     T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px, gate,
-                    params.min_inliers)
+                    params.min_inliers, fallback=params.gate_patience <= 0)
     cost = np.inf
     cov = np.full((6, 6), np.nan)
+    if gate is not None and params.gate_patience > 0 and inl.sum() < params.min_inliers:
+        return T, inl, cost, cov  # no motion within the gate has the support: not refined (it could leave the gate)
     sigma = match_sigmas(cam, y, params)
     for _ in range(params.gn_rounds):
         if inl.sum() < 3:
@@ -331,6 +344,7 @@ class StereoVO:
         self.ref: _Reference | None = None
         self.velocity = np.eye(4)  # last good T_{i,i-1} (points of i-1 into i)
         self.knows_velocity = False  # True once velocity was measured (the motion gate needs it)
+        self.gate_misses = 0  # gated frames in a row bridged for want of a motion within the gate
         self.n_frames = 0
 
     def step(self, left: np.ndarray, right: np.ndarray) -> dict:
@@ -368,12 +382,17 @@ class StereoVO:
         out["matches"] = int(len(idx))
         T_cur_ref = None
         if len(idx) >= self.params.min_matches:
+            gated = self.knows_velocity and not (0 < self.params.gate_patience <= self.gate_misses)
             T, inl, cost, cov = estimate_motion(self.cam, p_ref[idx], cur.measurements(self.cam.right_row), self.rng,
-                                                self.params, T_pred, ref.k if self.knows_velocity else 0)
+                                                self.params, T_pred, ref.k if gated else 0)
             out["inliers"], out["cost"] = int(inl.sum()), float(cost)
             if inl.sum() >= self.params.min_inliers and np.all(np.isfinite(T)):
                 T_cur_ref = T
                 cur = StereoFeatures(cur.left[inl], cur.right[inl], cur.age[inl])
+                self.gate_misses = 0
+            elif gated and self.params.gate_m > 0 and self.params.gate_rad > 0 and self.params.gate_patience > 0:
+                out["status"] = "bridged: no motion within the gate"
+                self.gate_misses += 1
             else:
                 out["status"] = "bridged: too few inliers"
         else:
