@@ -141,11 +141,21 @@ def models_dir() -> Path:
     return data_dir() / "models"
 
 
+def vo_identity() -> dict:
+    """The S-VO whose output the training targets are made of (eq. 1): its parameters and its
+    ``CACHE_VERSION``, what keys the S-VO's own cache. Part of a model's key, so that a model trained on
+    another S-VO's output is not reused."""
+    from dpclite.odometry.vo import CACHE_VERSION, VOParams
+
+    return {"params": VOParams().to_dict(), "version": CACHE_VERSION}
+
+
 def corrector_path(root: Path, fold: Fold, config) -> Path:
     """Where :func:`trained_corrector` keeps the model of ``config`` trained on ``fold`` of ``root``:
-    ``data/models/``, named by a key of the configuration, the fold, the data's content and what training
-    makes of them (:func:`dpclite.learning.train.model_version`: bumped when the same configuration and data
-    train another model, so that an older cached one is not reused)."""
+    ``data/models/``, named by a key of the configuration, the fold, the data's content, the S-VO
+    (:func:`vo_identity`) and what training makes of them (:func:`dpclite.learning.train.model_version`:
+    bumped when the same configuration and data train another model, so that an older cached one is not
+    reused)."""
     from dataclasses import asdict
 
     from dpclite.cache import dataset_files, fingerprint
@@ -155,7 +165,8 @@ def corrector_path(root: Path, fold: Fold, config) -> Path:
     config_key = asdict(config)
     if config_key.get("trim") is None:  # added later: models trained before it keep their keys
         config_key.pop("trim", None)
-    what = {"kind": "corrector", "config": config_key, "train": list(fold.train), "val": fold.val}
+    what = {"kind": "corrector", "config": config_key, "train": list(fold.train), "val": fold.val,
+            "vo": vo_identity()}
     version = model_version(config)
     if version != 1:  # added later: the models whose training has not changed since keep their keys
         what["model_version"] = version

@@ -64,6 +64,27 @@ def test_the_model_path_is_keyed_on_config_fold_and_content(tiny_world, tmp_path
     assert experiment.corrector_path(copy, fold, cfg) != a  # other content: another model
 
 
+def test_the_model_path_is_keyed_on_the_vo_whose_output_it_learns(tiny_world, tmp_path, monkeypatch):
+    """The training targets are the S-VO's errors (eq. 1): another S-VO (its CACHE_VERSION bumped, or
+    other default parameters) makes another model, so that a model trained on the old S-VO is not reused."""
+    from dataclasses import replace
+
+    from dpclite.odometry import vo
+
+    monkeypatch.setenv("DPCLITE_DATA", str(tmp_path / "data"))
+    fold = experiment.folds(tiny_world)[0]
+    cfg = experiment.train_config("dpcnet", scale="small")
+    a = experiment.corrector_path(tiny_world, fold, cfg)
+    with monkeypatch.context() as m:
+        m.setattr(vo, "CACHE_VERSION", vo.CACHE_VERSION + 1)
+        assert experiment.corrector_path(tiny_world, fold, cfg) != a
+    default = vo.VOParams()
+    with monkeypatch.context() as m:
+        m.setattr(vo, "VOParams", lambda: replace(default, gate_patience=default.gate_patience + 1))
+        assert experiment.corrector_path(tiny_world, fold, cfg) != a
+    assert experiment.corrector_path(tiny_world, fold, cfg) == a
+
+
 def test_rotation_and_yaw_networks_are_keyed_anew_after_the_six_channel_block_and_the_weighted_yaw_loss(
         tiny_world, tmp_path, monkeypatch):
     """Models cached before the rotation and yaw networks kept six channels in their last 3x3 block (and before
@@ -78,7 +99,8 @@ def test_rotation_and_yaw_networks_are_keyed_anew_after_the_six_channel_block_an
 
     def old_name(config):  # corrector_path's key before the model version
         key = {k: v for k, v in asdict(config).items() if k != "trim" or v is not None}
-        h = fingerprint({"kind": "corrector", "config": key, "train": list(fold.train), "val": fold.val},
+        h = fingerprint({"kind": "corrector", "config": key, "train": list(fold.train), "val": fold.val,
+                         "vo": experiment.vo_identity()},
                         files=dataset_files(tiny_world, list(fold.train) + [fold.val]), root=tiny_world)
         return f"{config.model}-{config.loss}-{config.camera}-{h[:16]}.pt"
 

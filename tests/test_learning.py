@@ -486,7 +486,8 @@ def test_trim_is_part_of_a_models_key_only_when_set(tiny_world):
     plain = experiment.train_config("linear", exp="plain", camera="gray")
     # the key of a model trained before --trim existed: its configuration without the field
     old = {k: v for k, v in asdict(plain).items() if k != "trim"}
-    key = fingerprint({"kind": "corrector", "config": old, "train": list(fold.train), "val": fold.val},
+    key = fingerprint({"kind": "corrector", "config": old, "train": list(fold.train), "val": fold.val,
+                       "vo": experiment.vo_identity()},
                       files=dataset_files(tiny_world, list(fold.train) + [fold.val]), root=tiny_world)
     assert experiment.corrector_path(tiny_world, fold, plain).name == f"linear-se3-gray-{key[:16]}.pt"
     trimmed = experiment.train_config("linear", exp="plain", camera="gray", trim=5.0)
