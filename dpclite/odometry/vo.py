@@ -90,6 +90,11 @@ class VOParams:
     gate_patience: int = 3
     seed: int = 0
 
+    @property
+    def gate_on(self) -> bool:
+        """Whether the motion gate is on (both of its sizes above 0)."""
+        return self.gate_m > 0 and self.gate_rad > 0
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -292,7 +297,7 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
     on the inliers it was solved on (the returned mask is re-selected after it).
     """
     gate = None
-    if gate_frames > 0 and T0 is not None and params.gate_m > 0 and params.gate_rad > 0:
+    if gate_frames > 0 and T0 is not None and params.gate_on:
         gate = (params.gate_m * gate_frames, params.gate_rad * gate_frames)
     T, inl = ransac(cam, p, y, rng, T0, params.ransac_hypotheses, params.ransac_gn_steps, params.inlier_px, gate,
                     params.min_inliers, fallback=params.gate_patience <= 0)
@@ -382,7 +387,8 @@ class StereoVO:
         out["matches"] = int(len(idx))
         T_cur_ref = None
         if len(idx) >= self.params.min_matches:
-            gated = self.knows_velocity and not (0 < self.params.gate_patience <= self.gate_misses)
+            gated = (self.params.gate_on and self.knows_velocity
+                     and not (0 < self.params.gate_patience <= self.gate_misses))
             T, inl, cost, cov = estimate_motion(self.cam, p_ref[idx], cur.measurements(self.cam.right_row), self.rng,
                                                 self.params, T_pred, ref.k if gated else 0)
             out["inliers"], out["cost"] = int(inl.sum()), float(cost)
@@ -390,7 +396,7 @@ class StereoVO:
                 T_cur_ref = T
                 cur = StereoFeatures(cur.left[inl], cur.right[inl], cur.age[inl])
                 self.gate_misses = 0
-            elif gated and self.params.gate_m > 0 and self.params.gate_rad > 0 and self.params.gate_patience > 0:
+            elif gated and self.params.gate_patience > 0:
                 out["status"] = "bridged: no motion within the gate"
                 self.gate_misses += 1
             else:
