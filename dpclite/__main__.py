@@ -44,7 +44,8 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m dpclite", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="SUBCOMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        # argparse %-formats help strings (not descriptions): a percent sign is written twice there
+        p = sub.add_parser(name, help=help_text.replace("%", "%%"), description=help_text)
         p.set_defaults(_module=module_name)
         if argv[:1] == [name]:
             importlib.import_module(module_name).add_arguments(p)

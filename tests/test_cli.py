@@ -110,3 +110,24 @@ def test_short_module_names_are_the_same_modules():
     from dpclite.trajectory import poses_from_relative as same
 
     assert poses_from_relative is same
+
+
+def test_top_level_help_lists_every_subcommand(capsys):
+    """``python -m dpclite --help`` (and no subcommand at all) print the list, even where a
+    one-line help holds a percent sign (argparse formats help strings with ``%``)."""
+    from dpclite.__main__ import SUBCOMMANDS
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for name in SUBCOMMANDS:
+        assert name in out, name
+    assert "worst 1 % of" in out  # decompose's help, its percent sign printed as written
+    assert main([]) == 2
+    assert "decompose" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["course", "subsample", "evaluate", "simulate", "distort", "vo", "train", "correct",
+                                  "headroom", "decompose", "paper"])
+def test_every_subcommand_prints_its_help(capsys, name):
+    assert main([name, "--help"]) == 0
+    assert "usage: python -m dpclite " + name in capsys.readouterr().out
