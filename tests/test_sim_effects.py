@@ -524,6 +524,23 @@ def test_glare_peaks_at_the_sun_and_fades_with_the_angle():
     assert fx.glare_image(K, np.eye(4), to_sun, (H, W), peak=80.0).max() < 1.0
 
 
+def test_glare_of_each_camera_uses_its_own_rays():
+    """The rays are cached per camera: two intrinsics or sizes in turn each give the glare of the angle
+    computed directly for that camera, pixel by pixel."""
+    P, (W, H) = true_projections("half")
+    K = P[0][:, :3]
+    K2 = K.copy()
+    K2[0, 2] += 40.0
+    sun = -np.array([0.1, -0.05, 1.0]) / np.linalg.norm([0.1, -0.05, 1.0])
+    for Km, shape in ((K, (H, W)), (K2, (H, W)), (K, (H // 2, W // 2)), (K, (H, W))):
+        g = fx.glare_image(Km, np.eye(4), sun, shape, peak=80.0)
+        assert g.shape == shape
+        for v, u in ((0, 0), (shape[0] // 2, shape[1] // 3), (shape[0] - 1, shape[1] - 1)):
+            ray = np.linalg.solve(Km, [u, v, 1.0])
+            theta = np.degrees(np.arccos(np.clip(ray @ -sun / np.linalg.norm(ray), -1, 1)))
+            assert g[v, u] == pytest.approx(80.0 / (1 + (theta / 3.0) ** 2), rel=1e-5)
+
+
 def test_sun_in_view_only_on_the_sky_inside_the_frame():
     cam, T_G_c0, img, iz = _flat_view()
     T = np.linalg.inv(T_G_c0)

@@ -551,10 +551,19 @@ def glare_image(K: np.ndarray, T_cam_G: np.ndarray, sun: np.ndarray, shape: tupl
     at a pixel whose ray is ``theta`` away from the direction towards the sun (``-sun``, G). The sun
     is at infinity, so its glare moves with the camera's rotation only; it reaches the image even
     when the sun itself is just outside it, and is ~0 far from it."""
-    H, W = shape
     to_sun = T_cam_G[:3, :3] @ (-np.asarray(sun, float))
-    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(K).T
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    rays = _unit_rays(tuple(np.asarray(K, float).ravel().tolist()), tuple(shape))
     theta = np.degrees(np.arccos(np.clip(rays @ to_sun, -1.0, 1.0)))
     return (peak / (1.0 + (theta / width_deg) ** 2)).astype(np.float32)
+
+
+@lru_cache(maxsize=4)
+def _unit_rays(K_key: tuple, shape: tuple[int, int]) -> np.ndarray:
+    """Unit ray of every pixel in camera coordinates (float64 [H, W, 3]; shared, read-only): the
+    part of :func:`glare_image` that depends on the camera only, computed once per camera."""
+    H, W = shape
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    rays = np.stack([u, v, np.ones_like(u)], axis=-1) @ np.linalg.inv(np.array(K_key).reshape(3, 3)).T
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    rays.flags.writeable = False
+    return rays
