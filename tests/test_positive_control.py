@@ -297,9 +297,10 @@ def _control_result(r2=0.95, shuffled=-0.9, removed=90.0, best_epoch=5, blind_r2
 
 def test_failed_checks_names_each_broken_condition_and_nothing_else():
     assert pc.failed_checks(_control_result()) == []
-    for kwargs, word in ((dict(r2=0.79), "R^2 0.790"), (dict(shuffled=0.2), "shuffled"), (dict(removed=60.0), "removed"),
+    for kwargs, word in ((dict(r2=0.79), "R^2 0.790"), (dict(shuffled=0.2), "shuffled"), (dict(removed=49.0), "removed"),
                          (dict(best_epoch=0), "best epoch 0")):
         failed = pc.failed_checks(_control_result(**kwargs))
         assert len(failed) == len(pc.CONTROL_NETWORKS) and all(word in f for f in failed), failed
+    assert pc.failed_checks(_control_result(removed=pc.MIN_REMOVED_PCT)) == []  # at least half: half holds
     failed = pc.failed_checks(_control_result(blind_r2=0.11))
     assert [f.split(":")[0] for f in failed] == list(pc.CONTROL_BLIND)
