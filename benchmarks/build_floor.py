@@ -2,16 +2,18 @@
 
 Issue 25 asks that building the default data (six `kitti`-preset drives, their distorted copy, the
 S-VO over both) stays within 5 minutes on an idle 2-core machine. ``dataset_bench.py`` times the
-build itself; this script measures why it takes what it takes. It renders one drive (or its
-first ``--frames`` frames) in memory (one process, one thread), writes them as the dataset does,
-distorts them (:mod:`dpclite.datasets.distortion`) and runs the S-VO over both copies, timing each
-stage and the S-VO's parts (KLT tracking, detection, RANSAC, the Gauss-Newton refinement, the
-covariance). Then it prints the floor: the frames of the whole default dataset times the cost of
-one frame, spread over the worker processes, against the 300-second goal. The floor leaves out
+build itself; this script measures why it takes what it takes. It renders each drive (by default
+every one, in full: about ten minutes; ``--drives`` and ``--frames`` take fewer) in memory, one drive
+at a time (one process, one thread), writes it as the dataset does, distorts it
+(:mod:`dpclite.datasets.distortion`) and runs the S-VO over both copies, timing each stage and the
+S-VO's parts (KLT tracking, detection, RANSAC, the Gauss-Newton refinement, the covariance). Then it
+prints the floor: the frames of the whole default dataset times the mean cost of a frame timed,
+spread over the worker processes, against the 300-second goal. The drives differ: over the first
+400 frames of each, the S-VO took 14-27 ms a frame, so one drive alone is a poor floor. The floor leaves out
 process start-up, the last drive of a stage running alone and what processes side by side cost
 each other (shared caches and memory), so a build takes longer than it.
 
-    python benchmarks/build_floor.py [--frames N] [--drive 0] [--seed N]
+    python benchmarks/build_floor.py [--frames N] [--drives 0 1 ...] [--seed N]
 """
 
 from __future__ import annotations
@@ -75,10 +77,43 @@ def run_vo(cam: StereoCamera, pairs: list) -> tuple[float, dict]:
     return total / len(pairs), {k: v / len(pairs) for k, v in parts.items()}
 
 
+STAGES = ("render", "write", "distort", "vo", "vo_distorted")
+LABELS = {"render": "render", "write": "PNG writing", "distort": "distortion", "vo": "S-VO",
+          "vo_distorted": "S-VO, distorted"}
+
+
+def drive_cost(params, drive: int, frames: int | None) -> tuple[int, dict, dict]:
+    """``(frames timed, seconds per stereo frame by stage, by S-VO part)`` of one drive, one process."""
+    world = sim.build_world(params, drive)
+    n = len(world.drive.poses) if frames is None else min(frames, len(world.drive.poses))
+    list(sim.iter_frames(params, drive, world, stop=2))  # textures and caches warm
+    cost = {}
+    t0 = time.perf_counter()
+    images = [im for _, im in sim.iter_frames(params, drive, world, stop=n)]
+    cost["render"] = (time.perf_counter() - t0) / n
+    with tempfile.TemporaryDirectory(prefix="dpclite-build-floor-") as tmp:
+        t0 = time.perf_counter()
+        for i, pair in enumerate(images):
+            for k, img in pair.items():
+                kitti.write_png(Path(tmp) / f"{k}_{i:06d}.png", img, params.png_compression)
+        cost["write"] = (time.perf_counter() - t0) / n
+    P_nominal, (W, H) = sim.render_setup(params)[3:]
+    P_written = sim.written_projections(P_nominal, params)
+    model = distortion.for_camera(P_written[0][:, :3], (W, H))
+    t0 = time.perf_counter()
+    distorted = [{k: model.apply(img) for k, img in pair.items()} for pair in images]
+    cost["distort"] = (time.perf_counter() - t0) / n
+    cam = StereoCamera.from_projections(P_written[0], P_written[1])
+    cost["vo"], parts = run_vo(cam, [(f[0], f[1]) for f in images])
+    cost["vo_distorted"], _ = run_vo(cam, [(f[0], f[1]) for f in distorted])
+    return n, cost, parts
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=None, help="the first N frames of the drive (default: all of it)")
-    parser.add_argument("--drive", type=int, default=0, help="which drive of the default dataset (default 0)")
+    parser.add_argument("--frames", type=int, default=None, help="the first N frames of each drive (default: all)")
+    parser.add_argument("--drives", type=int, nargs="+", default=None,
+                        help="which drives of the default dataset (default: every one; drives differ by a third in cost)")
     parser.add_argument("--seed", type=int, default=None, help="world seed (default: the preset's)")
     args = parser.parse_args()
     if args.frames is not None and args.frames < 10:
@@ -89,39 +124,32 @@ def main() -> None:
     params = sim.scale_params("small", preset="kitti")
     if args.seed is not None:
         params = dataclasses.replace(params, seed=args.seed)
-    world = sim.build_world(params, args.drive)
-    n = len(world.drive.poses) if args.frames is None else min(args.frames, len(world.drive.poses))
-    list(sim.iter_frames(params, args.drive, world, stop=2))  # textures and caches warm
-
-    t0 = time.perf_counter()
-    frames = [images for _, images in sim.iter_frames(params, args.drive, world, stop=n)]
-    render = (time.perf_counter() - t0) / n
-    with tempfile.TemporaryDirectory(prefix="dpclite-build-floor-") as tmp:
-        t0 = time.perf_counter()
-        for i, images in enumerate(frames):
-            for k, img in images.items():
-                kitti.write_png(Path(tmp) / f"{k}_{i:06d}.png", img, params.png_compression)
-        write = (time.perf_counter() - t0) / n
-    P_nominal, (W, H) = sim.render_setup(params)[3:]
-    P_written = sim.written_projections(P_nominal, params)
-    model = distortion.for_camera(P_written[0][:, :3], (W, H))
-    t0 = time.perf_counter()
-    distorted = [{k: model.apply(img) for k, img in images.items()} for images in frames]
-    distort = (time.perf_counter() - t0) / n
-    cam = StereoCamera.from_projections(P_written[0], P_written[1])
-    vo_plain, parts = run_vo(cam, [(f[0], f[1]) for f in frames])
-    vo_distorted, _ = run_vo(cam, [(f[0], f[1]) for f in distorted])
+    drives = args.drives if args.drives is not None else list(range(params.n_sequences))
+    bad = [d for d in drives if not 0 <= d < params.n_sequences]
+    if bad:
+        parser.error(f"--drives: the default dataset has drives 0-{params.n_sequences - 1}, got {bad}")
 
     ms = 1e3
-    print(f"\ndrive {args.drive:02d}, frames 0-{n - 1}, ms per stereo frame (one process):")
-    print(f"  render            {render * ms:6.1f}")
-    print(f"  PNG writing       {write * ms:6.1f}")
-    print(f"  distortion        {distort * ms:6.1f}")
-    print(f"  S-VO              {vo_plain * ms:6.1f}")
-    for key, (_, _, label) in VO_PARTS.items():
-        print(f"    {label:26s}{parts.get(key, 0.0) * ms:6.1f}")
-    print(f"  S-VO, distorted   {vo_distorted * ms:6.1f}")
-    per_frame = render + write + distort + vo_plain + vo_distorted
+    timed_frames, sums, part_sums = 0, dict.fromkeys(STAGES, 0.0), {}
+    print(f"\nms per stereo frame (one process), by drive{'' if args.frames is None else f' (first {args.frames} frames)'}:")
+    print("  drive  frames " + "".join(f"{LABELS[k]:>17s}" for k in STAGES) + "      all", flush=True)
+    for drive in drives:
+        n, cost, parts = drive_cost(params, drive, args.frames)
+        timed_frames += n
+        for k in STAGES:
+            sums[k] += n * cost[k]
+        for k, v in parts.items():
+            part_sums[k] = part_sums.get(k, 0.0) + n * v
+        print(f"  {drive:5d}  {n:6d} " + "".join(f"{cost[k] * ms:17.1f}" for k in STAGES)
+              + f"{sum(cost.values()) * ms:9.1f}", flush=True)
+    mean = {k: v / timed_frames for k, v in sums.items()}
+    print(f"\nmean over the {timed_frames} frames timed:")
+    for k in STAGES:
+        print(f"  {LABELS[k]:18s}{mean[k] * ms:6.1f}")
+        if k == "vo":
+            for key, (_, _, label) in VO_PARTS.items():
+                print(f"    {label:26s}{part_sums.get(key, 0.0) / timed_frames * ms:6.1f}")
+    per_frame = sum(mean.values())
     print(f"  all               {per_frame * ms:6.1f}")
 
     total_frames = sum(len(sim.build_world(params, i).drive.poses) for i in range(params.n_sequences))
