@@ -8,10 +8,10 @@ at a time (one process, one thread), writes it as the dataset does, distorts it
 (:mod:`dpclite.datasets.distortion`) and runs the S-VO over both copies, timing each stage and the
 S-VO's parts (KLT tracking, detection, RANSAC, the Gauss-Newton refinement, the covariance). Then it
 prints the floor: the frames of the whole default dataset times the mean cost of a frame timed,
-spread over the worker processes, against the 300-second goal. The drives differ: over the first
-400 frames of each, the S-VO took 14-27 ms a frame, so one drive alone is a poor floor. The floor leaves out
-process start-up, the last drive of a stage running alone and what processes side by side cost
-each other (shared caches and memory), so a build takes longer than it.
+spread over the worker processes, against the 300-second goal. The drives differ (over every frame,
+56-73 ms a stereo frame), so one drive alone is a poor floor. The floor leaves out process start-up,
+the last drive of a stage running alone and what processes side by side cost each other (shared
+caches and memory), so a build takes longer than it.
 
     python benchmarks/build_floor.py [--frames N] [--drives 0 1 ...] [--seed N]
 """
@@ -82,9 +82,8 @@ LABELS = {"render": "render", "write": "PNG writing", "distort": "distortion", "
           "vo_distorted": "S-VO, distorted"}
 
 
-def drive_cost(params, drive: int, frames: int | None) -> tuple[int, dict, dict]:
+def drive_cost(params, drive: int, world, frames: int | None) -> tuple[int, dict, dict]:
     """``(frames timed, seconds per stereo frame by stage, by S-VO part)`` of one drive, one process."""
-    world = sim.build_world(params, drive)
     n = len(world.drive.poses) if frames is None else min(frames, len(world.drive.poses))
     list(sim.iter_frames(params, drive, world, stop=2))  # textures and caches warm
     cost = {}
@@ -129,12 +128,13 @@ def main() -> None:
     if bad:
         parser.error(f"--drives: the default dataset has drives 0-{params.n_sequences - 1}, got {bad}")
 
+    worlds = [sim.build_world(params, i) for i in range(params.n_sequences)]
     ms = 1e3
     timed_frames, sums, part_sums = 0, dict.fromkeys(STAGES, 0.0), {}
     print(f"\nms per stereo frame (one process), by drive{'' if args.frames is None else f' (first {args.frames} frames)'}:")
     print("  drive  frames " + "".join(f"{LABELS[k]:>17s}" for k in STAGES) + "      all", flush=True)
     for drive in drives:
-        n, cost, parts = drive_cost(params, drive, args.frames)
+        n, cost, parts = drive_cost(params, drive, worlds[drive], args.frames)
         timed_frames += n
         for k in STAGES:
             sums[k] += n * cost[k]
@@ -152,7 +152,7 @@ def main() -> None:
     per_frame = sum(mean.values())
     print(f"  all               {per_frame * ms:6.1f}")
 
-    total_frames = sum(len(sim.build_world(params, i).drive.poses) for i in range(params.n_sequences))
+    total_frames = sum(len(w.drive.poses) for w in worlds)
     n_workers = workers(params.n_sequences)
     floor = total_frames * per_frame / n_workers
     budget = GOAL_S * n_workers / total_frames

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dpclite import kitti
-from dpclite.__main__ import main
+from dpclite.__main__ import SUBCOMMANDS, main
 from dpclite.cli import parse_frames
 from dpclite.geometry.trajectory import resolve_frames
 
@@ -115,8 +115,6 @@ def test_short_module_names_are_the_same_modules():
 def test_top_level_help_lists_every_subcommand(capsys):
     """``python -m dpclite --help`` (and no subcommand at all) print the list, even where a
     one-line help holds a percent sign (argparse formats help strings with ``%``)."""
-    from dpclite.__main__ import SUBCOMMANDS
-
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
     for name in SUBCOMMANDS:
@@ -126,8 +124,7 @@ def test_top_level_help_lists_every_subcommand(capsys):
     assert "decompose" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("name", ["course", "subsample", "evaluate", "simulate", "distort", "vo", "train", "correct",
-                                  "headroom", "decompose", "paper"])
+@pytest.mark.parametrize("name", list(SUBCOMMANDS))
 def test_every_subcommand_prints_its_help(capsys, name):
     assert main([name, "--help"]) == 0
     assert "usage: python -m dpclite " + name in capsys.readouterr().out
