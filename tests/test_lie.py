@@ -603,3 +603,18 @@ def test_batching_shapes_and_elementwise(lead, rng):
 def test_integers_and_lists_are_read_as_float64():
     assert lie.so3_exp([0, 0, 1]).dtype == np.float64
     assert lie.se3_exp(torch.zeros(6, dtype=torch.int64)).dtype == torch.float64
+
+
+def test_mixed_batch_equals_each_element_exactly(rng):
+    """numpy skips a branch of the series/closed-form choice that no angle of a batch uses; a batch that
+    mixes small and large angles (both branches) gives bit for bit what each element gives alone (one)."""
+    scales = np.array([1e-9, 1e-5, 1e-3, 0.3, 2.0, 3.0])
+    phi = rng.normal(size=(len(scales), 3))
+    phi *= (scales / np.linalg.norm(phi, axis=1))[:, None]
+    xi = np.concatenate([rng.normal(size=phi.shape), phi], axis=1)
+    for name, fs in ALL_TANGENT_FUNCTIONS.items():
+        for f in fs:
+            arg = phi if name == 3 else xi
+            batch = getattr(lie, f)(arg)
+            for i in range(len(arg)):
+                assert np.array_equal(getattr(lie, f)(arg[i]), batch[i]), (f, scales[i])

@@ -197,7 +197,14 @@ class _Angle:
         return self._cached("sin_half", lambda: self.xp.sin(0.5 * self.t))
 
     def _coef(self, key, closed, series):
-        return self._cached(key, lambda: self.xp.where(self.small, _horner(self.ts, series), closed()))
+        def compute():
+            if self.xp is np:  # numpy: skip a branch no angle uses (the same values, less work)
+                if not self.small.any():
+                    return closed()
+                if self.small.all():
+                    return _horner(self.ts, series)
+            return self.xp.where(self.small, _horner(self.ts, series), closed())
+        return self._cached(key, compute)
 
     def A(self):  # sin t / t
         return self._coef("A", lambda: self.sin() / self.t, _A)
@@ -240,6 +247,12 @@ def so3_wedge(phi):
     _check_last(phi, (3,), "so3_wedge", "phi")
     xp = _ns(phi)
     x, y, z = phi[..., 0], phi[..., 1], phi[..., 2]
+    if xp is np:  # the same entries, written in place (faster than stacking small arrays)
+        W = np.zeros(phi.shape[:-1] + (3, 3), dtype=phi.dtype)
+        W[..., 0, 1], W[..., 0, 2] = -z, y
+        W[..., 1, 0], W[..., 1, 2] = z, -x
+        W[..., 2, 0], W[..., 2, 1] = -y, x
+        return W
     o = xp.zeros_like(x)
     return xp.stack([xp.stack([o, -z, y], axis=-1),
                      xp.stack([z, o, -x], axis=-1),
@@ -429,6 +442,10 @@ def normalize(R_or_T):
 def _pose(R, t):
     """Assemble ``[[R, t], [0, 1]]`` from ``[..., 3, 3]`` and ``[..., 3]``."""
     xp = _ns(R)
+    if xp is np:  # the same entries, written in place
+        T = np.zeros(R.shape[:-2] + (4, 4), dtype=np.result_type(R, t))
+        T[..., :3, :3], T[..., :3, 3], T[..., 3, 3] = R, t, 1.0
+        return T
     top = xp.concatenate([R, t[..., None]], axis=-1)
     bottom = xp.zeros_like(top[..., :1, :])
     bottom = xp.concatenate([bottom[..., :3], xp.ones_like(bottom[..., 3:])], axis=-1)

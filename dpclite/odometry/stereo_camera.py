@@ -37,7 +37,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dpclite.geometry.lie import so3_wedge
 
 
 @dataclass(frozen=True)
@@ -99,15 +98,15 @@ class StereoCamera:
         """``[..., 3]`` points in the left frame -> ``[..., 3]`` measurements ``(uL, vL, uR)``
         (``[..., 4]`` with ``vR`` last when ``right_row``)."""
         p = np.asarray(p, dtype=np.float64)
+        y = np.empty(p.shape[:-1] + (self.measurement_size,))  # filled in place: cheaper than stacking
         inv_z = 1.0 / p[..., 2]
-        uL = self.fx * p[..., 0] * inv_z + self.cu
-        vL = self.fy * p[..., 1] * inv_z + self.cv
+        y[..., 0] = self.fx * p[..., 0] * inv_z + self.cu
+        y[..., 1] = self.fy * p[..., 1] * inv_z + self.cv
         inv_zr = 1.0 / (p[..., 2] - self.bz)  # from the right centre
-        uR = self.fx * (p[..., 0] - self.b) * inv_zr + self.cu
-        if not self.right_row:
-            return np.stack([uL, vL, uR], axis=-1)
-        vR = self.fy * (p[..., 1] - self.by) * inv_zr + self.cv
-        return np.stack([uL, vL, uR, vR], axis=-1)
+        y[..., 2] = self.fx * (p[..., 0] - self.b) * inv_zr + self.cu
+        if self.right_row:
+            y[..., 3] = self.fy * (p[..., 1] - self.by) * inv_zr + self.cv
+        return y
 
     def triangulate(self, y: np.ndarray) -> np.ndarray:
         """``[..., 3]`` measurements ``(uL, vL, uR)`` -> points (the inverse ``g^-1`` of eq. 26).
@@ -170,8 +169,11 @@ def point_jacobian_left(q: np.ndarray) -> np.ndarray:
     """
     q = np.asarray(q, dtype=np.float64)
     J = np.zeros(q.shape[:-1] + (3, 6))
-    J[..., :, :3] = np.eye(3)
-    J[..., :, 3:] = -so3_wedge(q)
+    J[..., 0, 0] = J[..., 1, 1] = J[..., 2, 2] = 1.0
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]  # -q^ = [[0, z, -y], [-z, 0, x], [y, -x, 0]]
+    J[..., 0, 4], J[..., 0, 5] = z, -y
+    J[..., 1, 3], J[..., 1, 5] = -z, x
+    J[..., 2, 3], J[..., 2, 4] = y, -x
     return J
 
 

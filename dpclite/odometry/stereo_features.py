@@ -126,9 +126,11 @@ def detect(img: np.ndarray, params: FeatureParams = FeatureParams(), existing: n
         occupied = np.zeros((h // 4 + 1, w // 4 + 1), bool)  # coarse occupancy grid, 4 px cells
         r = int(np.ceil(params.min_distance / 4))
         ex = (existing[:, 1] // 4).astype(int), (existing[:, 0] // 4).astype(int)
-        for dy in range(-r, r + 1):
-            for dx in range(-r, r + 1):
-                occupied[np.clip(ex[0] + dy, 0, h // 4), np.clip(ex[1] + dx, 0, w // 4)] = True
+        rows = [np.clip(ex[0] + dy, 0, h // 4) for dy in range(-r, r + 1)]
+        cols = [np.clip(ex[1] + dx, 0, w // 4) for dx in range(-r, r + 1)]
+        for row in rows:
+            for col in cols:
+                occupied[row, col] = True
         free = ~occupied[(xy[:, 1] // 4).astype(int), (xy[:, 0] // 4).astype(int)]
         xy, resp = xy[free], resp[free]
     if len(xy) == 0:

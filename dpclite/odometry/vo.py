@@ -380,8 +380,9 @@ class StereoVO:
         ref = self.ref
         T_pred = np.linalg.matrix_power(self.velocity, ref.k)  # T_{cur,ref}, constant velocity
         p_ref = self.cam.triangulate(ref.feats.measurements())
-        guess = self.cam.project(transform_points(T_pred, p_ref))[:, :2]
-        ok_guess = np.all(np.isfinite(guess), axis=1) & (transform_points(T_pred, p_ref)[:, 2] > 0.1)
+        q_pred = transform_points(T_pred, p_ref)
+        guess = self.cam.project(q_pred)[:, :2]
+        ok_guess = np.all(np.isfinite(guess), axis=1) & (q_pred[:, 2] > 0.1)
         guess = np.where(ok_guess[:, None], guess, ref.feats.left)
         idx, cur = track(ref.feats, ref.left, ref.right, left, right, fp, guess)
         out["matches"] = int(len(idx))
