@@ -122,6 +122,27 @@ def test_the_key_is_its_definition_through_linked_folders_and_files(tmp_path):
         _reference_key(None, [root / "seq" / "calib.txt"], tmp_path)
 
 
+def test_many_files_hashed_side_by_side_give_the_key_of_its_definition(tmp_path):
+    """Hundreds of files are hashed on several threads: the key is still the definition's, in the order
+    given (a shuffled order gives another key), and a missing file is still named."""
+    folder = tmp_path / "seq" / "image_0"
+    folder.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    files = []
+    for k in range(300):
+        f = folder / f"{k:06d}.png"
+        f.write_bytes(rng.integers(0, 256, size=int(rng.integers(1, 5000)), dtype=np.uint8).tobytes())
+        _age(f)
+        files.append(f)
+    assert cache.fingerprint({"k": 1}, files=files, root=tmp_path) == _reference_key({"k": 1}, files, tmp_path)
+    assert cache.fingerprint({"k": 1}, files=files, root=tmp_path) == _reference_key({"k": 1}, files, tmp_path)  # memo
+    swapped = files[:100] + files[101:201] + [files[100]] + files[201:]
+    assert cache.fingerprint({"k": 1}, files=swapped, root=tmp_path) == _reference_key({"k": 1}, swapped, tmp_path)
+    assert cache.fingerprint({"k": 1}, files=swapped, root=tmp_path) != cache.fingerprint({"k": 1}, files=files, root=tmp_path)
+    with pytest.raises(FileNotFoundError, match="missing.png"):
+        cache.fingerprint(None, files=files + [folder / "missing.png"])
+
+
 def test_dataset_files_lists_every_file_in_path_order(tmp_path):
     from pathlib import Path
 
