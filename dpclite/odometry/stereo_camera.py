@@ -38,7 +38,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-
 @dataclass(frozen=True)
 class StereoCamera:
     """Rectified stereo model ``g(p) = (uL, vL, uR)`` (the paper's projection function)."""
