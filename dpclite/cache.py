@@ -142,28 +142,29 @@ def fingerprint(params=None, files: Iterable[str | os.PathLike] = (), root: str 
     h = hashlib.sha1(_json(params).encode())
     base = None if root is None else str(Path(root).resolve())
     resolve = _folder_resolver()
-    named = []
+    paths, names = [], []
     for f in files:
         p = os.fspath(f if isinstance(f, Path) else Path(f))  # Path's normal form, not rebuilt when given
         full = resolve(p)
-        named.append((p, full, _relative(full, base, f) if base is not None else ""))
-    for (_, _, name), digest in zip(named, _digests(named)):
+        paths.append((p, full))
+        names.append(_relative(full, base, f) if base is not None else "")
+    for name, digest in zip(names, _digests(paths)):
         h.update(f"\0{name}\0{digest}".encode())
     save_memo()
     return h.hexdigest()
 
 
-def _digests(named: list[tuple[str, str, str]]) -> list[str]:
-    """:func:`_digest` of each ``(path, resolved, name)``, in order. Many files are hashed on one
+def _digests(paths: list[tuple[str, str]]) -> list[str]:
+    """:func:`_digest` of each ``(path, resolved)``, in order. Many files are hashed on one
     thread per core (hashlib and file reads release the GIL): a freshly built dataset's thousands of
     images are read and hashed in a fraction of the time; the digests are the same."""
     threads = min(os.cpu_count() or 1, 8)
-    if len(named) < 64 or threads < 2:
-        return [_digest(p, full) for p, full, _ in named]
+    if len(paths) < 64 or threads < 2:
+        return [_digest(p, full) for p, full in paths]
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(threads) as pool:
-        return list(pool.map(lambda item: _digest(item[0], item[1]), named, chunksize=32))
+        return list(pool.map(lambda pair: _digest(*pair), paths, chunksize=32))
 
 
 def _folder_resolver():
