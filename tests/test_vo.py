@@ -428,6 +428,30 @@ def test_motion_gate_with_patience_keeps_inside_the_gate(rng):
     assert np.linalg.norm(dev[:3]) <= params.gate_m and np.linalg.norm(dev[3:]) <= params.gate_rad
 
 
+def test_a_refinement_that_leaves_the_gate_is_not_trusted(rng, monkeypatch):
+    """The gate bounds the final estimate, not only RANSAC's choice: where the Gauss-Newton refinement
+    of a pick inside the gate ends outside it (here forced 0.5 m along, as when re-selected inliers
+    slide onto a vehicle), RANSAC's pick comes back with no inliers, so StereoVO bridges the frame.
+    Without the gate the same refinement is kept."""
+    import dpclite.odometry.vo as vo_module
+
+    p, y, T = scene(rng, 200)
+    real = vo_module.gauss_newton
+    shift = se3_exp(np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0]))
+    monkeypatch.setattr(vo_module, "gauss_newton", lambda *a, **k: (shift @ real(*a, **k)[0], 0.0))
+    params = VOParams(right_row=False)
+    T_gated, inl, cost, cov = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=1)
+    assert not inl.any() and cost == np.inf and np.isnan(cov).all()
+    assert pose_error(T_gated, T)[0] < 1e-6  # RANSAC's pick, unrefined
+    T_plain, inl_plain, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=0)
+    assert pose_error(T_plain, T)[0] > 0.4  # the refinement, trusted
+    # a refinement that stays inside the gate is kept
+    small = se3_exp(np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.0]))
+    monkeypatch.setattr(vo_module, "gauss_newton", lambda *a, **k: (small @ real(*a, **k)[0], 0.0))
+    T_in, inl_in, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=1)
+    assert 0.04 < pose_error(T_in, T)[0] < 0.3 and inl_in.sum() >= params.min_inliers
+
+
 def test_stereo_vo_bridges_frames_without_a_motion_in_the_gate_then_drops_it(synthetic_frames, monkeypatch):
     """StereoVO's side of the patience: while the gated solve finds no motion within the gate (here
     forced for three calls), each frame is bridged at constant velocity; after ``gate_patience`` of

@@ -46,8 +46,9 @@ from dpclite.geometry.trajectory import poses_from_relative, resolve_frames
 from dpclite.odometry.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
 from dpclite.odometry.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
 
-CACHE_VERSION = 4  # part of the cache key: bump it when the estimator's output changes (2: colour pair
-# modelled with the y and z offsets of its camera centres; 3: per-frame covariance; 4: the right row)
+CACHE_VERSION = 5  # part of the cache key: bump it when the estimator's output changes (2: colour pair
+# modelled with the y and z offsets of its camera centres; 3: per-frame covariance; 4: the right row;
+# 5: a refinement that leaves the motion gate is bridged)
 
 
 @dataclass(frozen=True)
@@ -255,12 +256,18 @@ def ransac(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.random.Gener
     inl = np.einsum("...k,...k->...", e, e) < inlier_px**2
     count = inl.sum(axis=1)
     if gate is not None:
-        dev = se3_log(T @ se3_inv(T0), check=False)
-        inside = (np.linalg.norm(dev[:, :3], axis=1) <= gate[0]) & (np.linalg.norm(dev[:, 3:], axis=1) <= gate[1])
+        inside = within_gate(T, T0, gate)
         if not fallback or np.any(inside & (count >= min_inliers)):
             count = np.where(inside, count, -1)
     best = int(np.argmax(count))
     return T[best], inl[best]
+
+
+def within_gate(T: np.ndarray, T0: np.ndarray, gate: tuple[float, float]) -> np.ndarray:
+    """Whether each motion ``T [..., 4, 4]`` lies within ``gate = (metres, radians)`` of ``T0``:
+    ``|rho| <= metres`` and ``|phi| <= radians`` for ``[rho; phi] = log(T T0^-1)``."""
+    dev = se3_log(T @ se3_inv(T0), check=False)
+    return (np.linalg.norm(dev[..., :3], axis=-1) <= gate[0]) & (np.linalg.norm(dev[..., 3:], axis=-1) <= gate[1])
 
 
 def _distinct_triplets(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
@@ -290,7 +297,10 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
     and RANSAC keeps within ``gate_frames`` times ``params.gate_m``, ``params.gate_rad`` of it
     (:func:`ransac`; no gate where either is 0; with ``params.gate_patience > 0`` no fallback
     outside it: where no motion within the gate has ``min_inliers``, RANSAC's best within it comes
-    back unrefined with its inliers, fewer than ``min_inliers``).
+    back unrefined with its inliers, fewer than ``min_inliers``; and where the Gauss-Newton
+    refinement of RANSAC's pick ends outside the gate, re-selecting its inliers onto something
+    that moves on its own, RANSAC's pick comes back unrefined with no inliers: either way the
+    caller bridges the frame).
 
     Returns ``(T_t+1,t, inlier_mask, cost, cov)``: ``cost`` and ``cov``
     (:func:`motion_covariance`, left perturbation of ``T_t+1,t``) belong to the final solve,
@@ -305,6 +315,7 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
     cov = np.full((6, 6), np.nan)
     if gate is not None and params.gate_patience > 0 and inl.sum() < params.min_inliers:
         return T, inl, cost, cov  # no motion within the gate has the support: not refined (it could leave the gate)
+    T_ransac = T
     sigma = match_sigmas(cam, y, params)
     for _ in range(params.gn_rounds):
         if inl.sum() < 3:
@@ -313,6 +324,9 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
         cov, _ = motion_covariance(cam, T, p[inl], y[inl], sigma[inl])
         e = stereo_residuals(cam, T, p, y)
         inl = np.einsum("nk,nk->n", e, e) < params.inlier_px**2
+    if gate is not None and params.gate_patience > 0 and not within_gate(T, T0, gate):
+        # the gate bounds the estimate, not only RANSAC's choice: a refinement that left it is not trusted
+        return T_ransac, np.zeros(len(p), dtype=bool), np.inf, np.full((6, 6), np.nan)
     return T, inl, cost, cov
 
 
