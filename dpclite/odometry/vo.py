@@ -48,7 +48,7 @@ from dpclite.odometry.stereo_features import FeatureParams, StereoFeatures, imag
 
 CACHE_VERSION = 5  # part of the cache key: bump it when the estimator's output changes (2: colour pair
 # modelled with the y and z offsets of its camera centres; 3: per-frame covariance; 4: the right row;
-# 5: a refinement that leaves the motion gate is bridged)
+# 5: a refinement that leaves the motion gate is bridged, and the gate's patience is 6 frames)
 
 
 @dataclass(frozen=True)
@@ -87,8 +87,11 @@ class VOParams:
     # bare stretch with few features) is bridged at constant velocity rather than solved outside the
     # gate on whatever it holds; after gate_patience such frames in a row the next frame is solved
     # without the gate (the prediction itself may be wrong: the car started or stopped unseen).
-    # 0: no patience, such a frame falls back at once to the best hypothesis of all.
-    gate_patience: int = 3
+    # 0: no patience, such a frame falls back at once to the best hypothesis of all. 6 frames (0.6 s),
+    # not 3: on a bare stretch the solve without the gate after 3 bridged frames followed the car's own
+    # shadow, 0.45 m a frame off, for five frames (docs/measurements.md); at the world's braking
+    # (2.5 m/s^2) constant velocity errs by 2.5 cm more each frame, 15 cm on the sixth.
+    gate_patience: int = 6
     seed: int = 0
 
     @property
