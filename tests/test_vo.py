@@ -429,20 +429,23 @@ def test_motion_gate_with_patience_keeps_inside_the_gate(rng):
 
 
 def test_a_refinement_that_leaves_the_gate_is_not_trusted(rng, monkeypatch):
-    """The gate bounds the final estimate, not only RANSAC's choice: where the Gauss-Newton refinement
-    of a pick inside the gate ends outside it (here forced 0.5 m along, as when re-selected inliers
-    slide onto a vehicle), RANSAC's pick comes back with no inliers, so StereoVO bridges the frame.
-    Without the gate the same refinement is kept."""
+    """With ``gate_bounds_refinement`` the gate bounds the final estimate, not only RANSAC's choice: where
+    the Gauss-Newton refinement of a pick inside the gate ends outside it (here forced 0.5 m along, as when
+    re-selected inliers slide onto a vehicle), RANSAC's pick comes back with no inliers, so StereoVO bridges
+    the frame. Without the gate, or without the option (the default), the same refinement is kept."""
     import dpclite.odometry.vo as vo_module
 
     p, y, T = scene(rng, 200)
     real = vo_module.gauss_newton
     shift = se3_exp(np.array([0.0, 0.0, 0.5, 0.0, 0.0, 0.0]))
     monkeypatch.setattr(vo_module, "gauss_newton", lambda *a, **k: (shift @ real(*a, **k)[0], 0.0))
-    params = VOParams(right_row=False)
+    params = VOParams(right_row=False, gate_bounds_refinement=True)
     T_gated, inl, cost, cov = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=1)
     assert not inl.any() and cost == np.inf and np.isnan(cov).all()
     assert pose_error(T_gated, T)[0] < 1e-6  # RANSAC's pick, unrefined
+    T_default, _, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), VOParams(right_row=False), T,
+                                         gate_frames=1)
+    assert pose_error(T_default, T)[0] > 0.4  # the option off: the refinement, trusted
     T_plain, inl_plain, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=0)
     assert pose_error(T_plain, T)[0] > 0.4  # the refinement, trusted
     # a refinement that stays inside the gate is kept

@@ -46,9 +46,8 @@ from dpclite.geometry.trajectory import poses_from_relative, resolve_frames
 from dpclite.odometry.stereo_camera import StereoCamera, reprojection_jacobian, transform_points
 from dpclite.odometry.stereo_features import FeatureParams, StereoFeatures, image_is_degenerate, new_features, track
 
-CACHE_VERSION = 5  # part of the cache key: bump it when the estimator's output changes (2: colour pair
-# modelled with the y and z offsets of its camera centres; 3: per-frame covariance; 4: the right row;
-# 5: a refinement that leaves the motion gate is bridged, and the gate's patience is 6 frames)
+CACHE_VERSION = 4  # part of the cache key: bump it when the estimator's output changes (2: colour pair
+# modelled with the y and z offsets of its camera centres; 3: per-frame covariance; 4: the right row)
 
 
 @dataclass(frozen=True)
@@ -87,11 +86,14 @@ class VOParams:
     # bare stretch with few features) is bridged at constant velocity rather than solved outside the
     # gate on whatever it holds; after gate_patience such frames in a row the next frame is solved
     # without the gate (the prediction itself may be wrong: the car started or stopped unseen).
-    # 0: no patience, such a frame falls back at once to the best hypothesis of all. 6 frames (0.6 s),
-    # not 3: on a bare stretch the solve without the gate after 3 bridged frames followed the car's own
-    # shadow, 0.45 m a frame off, for five frames (docs/measurements.md); at the world's braking
-    # (2.5 m/s^2) constant velocity errs by 2.5 cm more each frame, 15 cm on the sixth.
-    gate_patience: int = 6
+    # 0: no patience, such a frame falls back at once to the best hypothesis of all. 6 frames (0.6 s)
+    # removed a failure on a bare stretch, where the solve without the gate after 3 bridged frames
+    # followed the car's own shadow, 0.45 m a frame off (docs/measurements.md); not yet the default.
+    gate_patience: int = 3
+    # with the gate and its patience: a Gauss-Newton refinement of RANSAC's pick that ends outside the
+    # gate is not trusted either (the frame is bridged). Off by default until chapters 6-9 are checked
+    # with it (docs/measurements.md).
+    gate_bounds_refinement: bool = False
     seed: int = 0
 
     @property
@@ -300,10 +302,10 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
     and RANSAC keeps within ``gate_frames`` times ``params.gate_m``, ``params.gate_rad`` of it
     (:func:`ransac`; no gate where either is 0; with ``params.gate_patience > 0`` no fallback
     outside it: where no motion within the gate has ``min_inliers``, RANSAC's best within it comes
-    back unrefined with its inliers, fewer than ``min_inliers``; and where the Gauss-Newton
-    refinement of RANSAC's pick ends outside the gate, re-selecting its inliers onto something
-    that moves on its own, RANSAC's pick comes back unrefined with no inliers: either way the
-    caller bridges the frame).
+    back unrefined with its inliers, fewer than ``min_inliers``; with ``params.gate_bounds_refinement``
+    also where the Gauss-Newton refinement of RANSAC's pick ends outside the gate, re-selecting its
+    inliers onto something that moves on its own: RANSAC's pick comes back unrefined with no inliers.
+    Either way the caller bridges the frame).
 
     Returns ``(T_t+1,t, inlier_mask, cost, cov)``: ``cost`` and ``cov``
     (:func:`motion_covariance`, left perturbation of ``T_t+1,t``) belong to the final solve,
@@ -327,7 +329,8 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
         cov, _ = motion_covariance(cam, T, p[inl], y[inl], sigma[inl])
         e = stereo_residuals(cam, T, p, y)
         inl = np.einsum("nk,nk->n", e, e) < params.inlier_px**2
-    if gate is not None and params.gate_patience > 0 and not within_gate(T, T0, gate):
+    bounded = gate is not None and params.gate_patience > 0 and params.gate_bounds_refinement
+    if bounded and not within_gate(T, T0, gate):
         # the gate bounds the estimate, not only RANSAC's choice: a refinement that left it is not trusted
         return T_ransac, np.zeros(len(p), dtype=bool), np.inf, np.full((6, 6), np.nan)
     return T, inl, cost, cov
