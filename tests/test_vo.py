@@ -446,7 +446,7 @@ def test_a_refinement_that_leaves_the_gate_is_not_trusted(rng, monkeypatch):
     T_default, _, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), VOParams(right_row=False), T,
                                          gate_frames=1)
     assert pose_error(T_default, T)[0] > 0.4  # the option off: the refinement, trusted
-    T_plain, inl_plain, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=0)
+    T_plain, _, _, _ = estimate_motion(CAM, p, y, np.random.default_rng(1), params, T, gate_frames=0)
     assert pose_error(T_plain, T)[0] > 0.4  # the refinement, trusted
     # a refinement that stays inside the gate is kept
     small = se3_exp(np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.0]))

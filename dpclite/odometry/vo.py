@@ -318,7 +318,8 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
                     params.min_inliers, fallback=params.gate_patience <= 0)
     cost = np.inf
     cov = np.full((6, 6), np.nan)
-    if gate is not None and params.gate_patience > 0 and inl.sum() < params.min_inliers:
+    strict = gate is not None and params.gate_patience > 0  # nothing outside the gate is trusted
+    if strict and inl.sum() < params.min_inliers:
         return T, inl, cost, cov  # no motion within the gate has the support: not refined (it could leave the gate)
     T_ransac = T
     sigma = match_sigmas(cam, y, params)
@@ -329,8 +330,7 @@ def estimate_motion(cam: StereoCamera, p: np.ndarray, y: np.ndarray, rng: np.ran
         cov, _ = motion_covariance(cam, T, p[inl], y[inl], sigma[inl])
         e = stereo_residuals(cam, T, p, y)
         inl = np.einsum("nk,nk->n", e, e) < params.inlier_px**2
-    bounded = gate is not None and params.gate_patience > 0 and params.gate_bounds_refinement
-    if bounded and not within_gate(T, T0, gate):
+    if strict and params.gate_bounds_refinement and not within_gate(T, T0, gate):
         # the gate bounds the estimate, not only RANSAC's choice: a refinement that left it is not trusted
         return T_ransac, np.zeros(len(p), dtype=bool), np.inf, np.full((6, 6), np.nan)
     return T, inl, cost, cov
